@@ -21,36 +21,34 @@ from pickpoint.errors import CalibrationError, FileFormatError
 __all__ = ["Intrinsics", "CameraRig"]
 
 
-def _positive_float(name: str, value: Any) -> float:
+def _number(name: str, value: Any) -> float:
     try:
-        out = float(value)
+        return float(value)
     except (TypeError, ValueError) as exc:
-        raise CalibrationError(
-            f"intrinsics field {name!r} must be a number, got {value!r}"
-        ) from exc
+        msg = f"intrinsics field {name!r} must be a number, got {value!r}"
+        raise CalibrationError(msg) from exc
+
+
+def _positive_float(name: str, value: Any) -> float:
+    out = _number(name, value)
     if not np.isfinite(out) or out <= 0:
         raise CalibrationError(f"intrinsics field {name!r} must be finite and > 0, got {value!r}")
     return out
 
 
 def _finite_float(name: str, value: Any) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError) as exc:
-        raise CalibrationError(
-            f"intrinsics field {name!r} must be a number, got {value!r}"
-        ) from exc
+    out = _number(name, value)
     if not np.isfinite(out):
         raise CalibrationError(f"intrinsics field {name!r} must be finite, got {value!r}")
     return out
 
 
 def _positive_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not float(value).is_integer() or int(value) <= 0:
-        raise CalibrationError(
-            f"intrinsics field {name!r} must be a positive integer, got {value!r}"
-        )
-    return int(value)
+    number = _number(name, value)
+    if isinstance(value, bool) or not number.is_integer() or number <= 0:
+        msg = f"intrinsics field {name!r} must be a positive integer, got {value!r}"
+        raise CalibrationError(msg)
+    return int(number)
 
 
 @dataclass(frozen=True)

@@ -39,7 +39,7 @@ def ctd_input(
     frame: RGBDFrame,
     intrinsics: Intrinsics | None = None,
     fourth: Fourth = "masked_normal",
-    thresholds: LabThresholds = LabThresholds(),
+    thresholds: LabThresholds | None = None,
     near_mm: float = NEAR_MM,
     far_mm: float = FAR_MM,
     radius: int = 4,

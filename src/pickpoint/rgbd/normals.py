@@ -57,7 +57,7 @@ def normals_from_depth(
     depth_mm: np.ndarray,
     intrinsics: Intrinsics,
     radius: int = 4,
-    max_depth_jump_m: float | None = 0.03,
+    max_depth_change: float | None = 0.1,
 ) -> np.ndarray:
     """Per-pixel unit normals of an organised depth image (seed 002 Eqs. 5-8).
 
@@ -65,8 +65,14 @@ def normals_from_depth(
         depth_mm: (H, W) uint16 millimetres, 0 = no reading.
         intrinsics: intrinsics of the depth image (size must match).
         radius: ``r`` of Eq. 6 in pixels (>= 1); smoothing radius is ``r - 1``.
-        max_depth_jump_m: tangents spanning a larger smoothed-depth change (metres) are
-            treated as crossing an object boundary and give no normal; ``None`` disables.
+        max_depth_change: a tangent whose smoothed-depth change across its 2 r span exceeds
+            this fraction of the depth is taken to cross an object boundary and gives no normal
+            (a leaf 10 cm in front of a fruit at 50 cm: 0.2); ``None`` disables.
+
+    Accuracy: depth quantised to 1 mm makes a staircase of a tilted plane; at 0.6 m and
+    f = 600 px the angle error over a plane is < 1 deg for ``radius >= 10`` and about 2 deg at
+    ``radius = 6`` (``tests/rgbd/test_normals.py``). The default 4 suits cherry tomatoes
+    (10-15 mm radius, 10-30 px at working distance); raise it for large flat objects.
 
     Returns:
         (H, W, 3) float32 unit normals in the camera optical frame, facing the camera;
@@ -93,9 +99,9 @@ def normals_from_depth(
     t_h[:, r:-r] = 0.5 * (pts[:, 2 * r :] - pts[:, : -2 * r])
     t_v[r:-r, :] = 0.5 * (pts[2 * r :, :] - pts[: -2 * r, :])
     n = np.cross(t_v, t_h)
-    if max_depth_jump_m is not None:
+    if max_depth_change is not None:
         jump = np.maximum(np.abs(t_h[..., 2]), np.abs(t_v[..., 2])) * 2.0
-        n[~(jump <= max_depth_jump_m)] = np.nan
+        n[~(jump <= max_depth_change * z)] = np.nan
     with np.errstate(invalid="ignore", divide="ignore"):
         n /= np.linalg.norm(n, axis=-1, keepdims=True)
     return n.astype(np.float32)
@@ -113,13 +119,13 @@ def normal_angle_image(
     depth_mm: np.ndarray,
     intrinsics: Intrinsics,
     radius: int = 4,
-    max_depth_jump_m: float | None = 0.03,
+    max_depth_change: float | None = 0.1,
 ) -> np.ndarray:
     """The 8-bit normal-angle image of seed 002 Eq. 9 (our reading, see module docstring).
 
     Returns:
         (H, W) uint8: 0 = no normal, 1..255 = angle 0..90 degrees to the optical axis.
     """
-    theta = normal_angle(normals_from_depth(depth_mm, intrinsics, radius, max_depth_jump_m))
+    theta = normal_angle(normals_from_depth(depth_mm, intrinsics, radius, max_depth_change))
     code = 1.0 + np.rint(theta * np.float32(254.0 / (np.pi / 2)))
     return np.where(np.isfinite(theta), code, 0).astype(np.uint8)

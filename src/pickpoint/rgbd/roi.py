@@ -71,8 +71,9 @@ def rgb_to_lab(rgb: np.ndarray) -> np.ndarray:
     return lab8
 
 
-def lab_mask(rgb: np.ndarray, thresholds: LabThresholds = LabThresholds()) -> np.ndarray:
+def lab_mask(rgb: np.ndarray, thresholds: LabThresholds | None = None) -> np.ndarray:
     """Eq. 1 for all three channels, intersected: (H, W) bool."""
+    thresholds = thresholds or LabThresholds()
     lab = rgb_to_lab(rgb)
     mask = np.ones(lab.shape[:2], dtype=bool)
     for c, (lo, hi) in enumerate((thresholds.L, thresholds.a, thresholds.b)):
@@ -94,7 +95,7 @@ def depth_mask(
 def roi_mask(
     rgb: np.ndarray,
     depth_mm: np.ndarray,
-    thresholds: LabThresholds = LabThresholds(),
+    thresholds: LabThresholds | None = None,
     near_mm: float = NEAR_MM,
     far_mm: float = FAR_MM,
     kernel: int = 5,
