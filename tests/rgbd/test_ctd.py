@@ -34,7 +34,9 @@ def test_ctd_channels_are_lab_and_masked_normal_angle(toy, intr):
 
 def test_ctd_alternative_fourth_channels(toy):
     frame, _ = toy
-    np.testing.assert_array_equal(ctd_input(frame, fourth="depth")[..., 3], encode_depth(frame.depth))
+    np.testing.assert_array_equal(
+        ctd_input(frame, fourth="depth")[..., 3], encode_depth(frame.depth)
+    )
     assert set(np.unique(ctd_input(frame, fourth="mask")[..., 3])) == {0, 255}
     with pytest.raises(ConfigError, match="fourth"):
         ctd_input(frame, fourth="nir")

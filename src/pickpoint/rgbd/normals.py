@@ -35,18 +35,22 @@ __all__ = ["box_mean", "normals_from_depth", "normal_angle", "normal_angle_image
 def box_mean(values: np.ndarray, valid: np.ndarray, radius: int) -> np.ndarray:
     """Mean of ``values`` over valid pixels in a (2 radius + 1)^2 box, by integral images.
 
-    Boxes are clipped at the image border. Returns (H, W) float64, NaN where the box holds no
-    valid pixel.
+    Boxes are clipped at the image border. Each box sum is four look-ups in the integral image
+    (seed 002 Eq. 7); the look-ups are whole-array slices of the edge-padded integral image, so
+    the cost is O(H W) whatever the radius.
+
+    Returns:
+        (H, W) float64, NaN where the box holds no valid pixel.
     """
     h, w = values.shape
-    ii_v = cv2.integral(np.where(valid, values, 0.0).astype(np.float64))
-    ii_c = cv2.integral(valid.astype(np.uint8), sdepth=cv2.CV_32S)
-    rows, cols = np.arange(h), np.arange(w)
-    y0, y1 = np.clip(rows - radius, 0, h), np.clip(rows + radius + 1, 0, h)
-    x0, x1 = np.clip(cols - radius, 0, w), np.clip(cols + radius + 1, 0, w)
+    r = int(radius)
+    pad = ((r, r + 1), (r, r + 1))
+    ii_v = np.pad(cv2.integral(np.where(valid, values, 0.0).astype(np.float64)), pad, "edge")
+    ii_c = np.pad(cv2.integral(valid.astype(np.uint8), sdepth=cv2.CV_32S), pad, "edge")
+    k = 2 * r + 1  # padded index p maps to integral index clip(p - r, 0, H)
 
     def window(ii: np.ndarray) -> np.ndarray:
-        return ii[np.ix_(y1, x1)] - ii[np.ix_(y0, x1)] - ii[np.ix_(y1, x0)] + ii[np.ix_(y0, x0)]
+        return ii[k : k + h, k : k + w] - ii[:h, k : k + w] - ii[k : k + h, :w] + ii[:h, :w]
 
     count = window(ii_c)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -98,7 +102,15 @@ def normals_from_depth(
     t_v = np.full_like(pts, np.nan)
     t_h[:, r:-r] = 0.5 * (pts[:, 2 * r :] - pts[:, : -2 * r])
     t_v[r:-r, :] = 0.5 * (pts[2 * r :, :] - pts[: -2 * r, :])
-    n = np.cross(t_v, t_h)
+    a, b = t_v, t_h  # n = t_v x t_h, written out: np.cross is several times slower here
+    n = np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
     if max_depth_change is not None:
         jump = np.maximum(np.abs(t_h[..., 2]), np.abs(t_v[..., 2])) * 2.0
         n[~(jump <= max_depth_change * z)] = np.nan
