@@ -61,20 +61,21 @@ def main() -> None:
     if kornia is not None:
         threads = f" torch threads: {torch.get_num_threads()}."
     lines = [
-        f"Machine: {machine()}.{threads} Command: `make bench` (or `python -m benchmarks normals`).",
+        f"Machine: {machine()}.{threads} "
+        "Command: `make bench` (or `python -m benchmarks normals`).",
         "",
         "| depth map | pickpoint `normal_angle_image` (ms) | Open3D `estimate_normals` k=30 (ms) "
         "| kornia `depth_to_normals` (ms) | Open3D / pickpoint | kornia / pickpoint |",
         "|---|---|---|---|---|---|",
     ]
     for size, a, b, c in rows:
-        lines.append(
-            f"| {size} | {a * 1e3:.1f} | {b * 1e3:.1f} | {c * 1e3:.1f} | {b / a:.1f}x | {c / a:.2f}x |"
-        )
+        ms = f"| {size} | {a * 1e3:.1f} | {b * 1e3:.1f} | {c * 1e3:.1f} "
+        lines.append(ms + f"| {b / a:.1f}x | {c / a:.2f}x |")
     lines += [
         "",
-        "Targets: Open3D / pickpoint >= 5 and kornia / pickpoint >= 1. pickpoint's time includes the "
-        "8-bit angle encoding; the others stop at normal vectors. Open3D is given only the valid "
+        "Targets: Open3D / pickpoint >= 5 and kornia / pickpoint >= 1. pickpoint's time "
+        "includes the 8-bit angle encoding; the others stop at normal vectors. Open3D is given "
+        "only the valid "
         "points and its cloud construction is not timed. Open3D's wheel needs the system "
         "library libusb-1.0 (Debian: `apt-get install libusb-1.0-0`).",
     ]

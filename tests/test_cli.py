@@ -6,7 +6,7 @@ import numpy as np
 
 import pickpoint
 from pickpoint.cli import main
-from pickpoint.rgbd import read_rgbd_png, read_depth
+from pickpoint.rgbd import read_depth, read_rgbd_png
 
 
 def test_version_and_help(capsys):
