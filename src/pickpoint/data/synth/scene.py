@@ -15,6 +15,7 @@ picking point sits on the peduncle between the main stem and the first fruit (se
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,8 +25,17 @@ from pickpoint.errors import ConfigError
 
 # Instance kinds (values stored in the ground-truth JSON; never renumber).
 BACKGROUND, STEM, PEDUNCLE, RACHIS, PEDICEL, CALYX, FRUIT, LEAF, PETIOLE = range(9)
-KIND_NAMES = ("background", "stem", "peduncle", "rachis", "pedicel", "calyx", "fruit", "leaf",
-              "petiole")  # fmt: skip
+KIND_NAMES = (
+    "background",
+    "stem",
+    "peduncle",
+    "rachis",
+    "pedicel",
+    "calyx",
+    "fruit",
+    "leaf",
+    "petiole",
+)
 #: Kinds whose visible pixels make up a bunch's box.
 BUNCH_KINDS = (PEDUNCLE, RACHIS, PEDICEL, CALYX, FRUIT)
 RIPENESS = ("green", "orange", "red")
@@ -144,17 +154,34 @@ class SynthParams:
         }
         for name, (lo, hi) in pos.items():
             object.__setattr__(self, name, _range(name, getattr(self, name), lo, hi))
-        for name in ("trusses_per_stem", "fruits_per_truss", "leaves_per_stem",
-                     "leaflets_per_leaf", "motion_blur_px"):  # fmt: skip
+        for name in (
+            "trusses_per_stem",
+            "fruits_per_truss",
+            "leaves_per_stem",
+            "leaflets_per_leaf",
+            "motion_blur_px",
+        ):
             a, b = getattr(self, name)
             if a != int(a) or b != int(b):
                 raise ConfigError(f"SynthParams.{name}: expected integers, got ({a}, {b})")
             object.__setattr__(self, name, (int(a), int(b)))
-        for name in ("occlusion_rate", "pick_fraction", "min_visible_fraction",
-                     "motion_blur_prob", "flying_pixel_prob", "hole_prob", "white_balance"):  # fmt: skip
+        for name in (
+            "occlusion_rate",
+            "pick_fraction",
+            "min_visible_fraction",
+            "motion_blur_prob",
+            "flying_pixel_prob",
+            "hole_prob",
+            "white_balance",
+        ):
             object.__setattr__(self, name, _prob(name, getattr(self, name)))
-        for name in ("pick_neighbourhood_m", "depth_sigma_mm", "depth_sigma_mm_per_m2",
-                     "hole_dark_luma", "hole_specular"):  # fmt: skip
+        for name in (
+            "pick_neighbourhood_m",
+            "depth_sigma_mm",
+            "depth_sigma_mm_per_m2",
+            "hole_dark_luma",
+            "hole_specular",
+        ):
             v = float(getattr(self, name))
             if not (np.isfinite(v) and v >= 0):
                 raise ConfigError(f"SynthParams.{name}: expected a finite value >= 0, got {v!r}")
@@ -175,9 +202,13 @@ class SynthParams:
 
         f = float(self.focal_px_per_width) * self.width
         return Intrinsics(
-            fx=f, fy=f, cx=(self.width - 1) / 2.0, cy=(self.height - 1) / 2.0,
-            width=self.width, height=self.height,
-        )  # fmt: skip
+            fx=f,
+            fy=f,
+            cx=(self.width - 1) / 2.0,
+            cy=(self.height - 1) / 2.0,
+            width=self.width,
+            height=self.height,
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (tuples as lists) for YAML/JSON."""
@@ -332,23 +363,31 @@ class Scene:
             params.width, params.height, f, f, (params.width - 1) / 2, (params.height - 1) / 2
         )
         scene.instances.append(Instance(BACKGROUND, Material((0.0, 0.0, 0.0))))
-        scene.lighting = Lighting(np.array([0.3, -0.8, -0.5]) / np.linalg.norm([0.3, -0.8, -0.5]),
-                                  1.0, 0.5, np.ones(3), 1.0)  # fmt: skip
+        scene.lighting = Lighting(
+            np.array([0.3, -0.8, -0.5]) / np.linalg.norm([0.3, -0.8, -0.5]),
+            1.0,
+            0.5,
+            np.ones(3),
+            1.0,
+        )
         return scene
 
-    def add_instance(self, kind: int, material: Material, row: int = -1, bunch: int = -1,
-                     fruit: int = -1) -> int:  # fmt: skip
+    def add_instance(
+        self, kind: int, material: Material, row: int = -1, bunch: int = -1, fruit: int = -1
+    ) -> int:
         self.instances.append(Instance(kind, material, row, bunch, fruit))
         return len(self.instances) - 1
 
     def project(self, xyz: np.ndarray) -> np.ndarray:
-        """Pinhole projection ``(N, 3) -> (N, 2)``, pixel centres at integers (as ``rgbd.project``)."""
+        """Pinhole projection (N, 3) -> (N, 2); pixel centres at integers, as ``rgbd.project``."""
         xyz = np.atleast_2d(np.asarray(xyz, dtype=np.float64))
-        return np.stack([self.fx * xyz[:, 0] / xyz[:, 2] + self.cx,
-                         self.fy * xyz[:, 1] / xyz[:, 2] + self.cy], axis=1)  # fmt: skip
+        return np.stack(
+            [self.fx * xyz[:, 0] / xyz[:, 2] + self.cx, self.fy * xyz[:, 1] / xyz[:, 2] + self.cy],
+            axis=1,
+        )
 
     def lookup_tables(self) -> dict[str, np.ndarray]:
-        """Per-instance arrays: kind, row, bunch, fruit, albedo (n,3), specular, shininess, texture."""
+        """Per-instance arrays: kind, row, bunch, fruit, albedo (n, 3), specular, shininess."""
         ins = self.instances
         return {
             "kind": np.array([i.kind for i in ins], dtype=np.int32),
@@ -379,7 +418,14 @@ def polyline_points(poly: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 def _unit(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64)
-    return v / max(float(np.linalg.norm(v)), 1e-12)
+    return v / max(math.sqrt(float(v @ v)), 1e-12)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (np.cross is slow for single vectors)."""
+    a0, a1, a2 = (float(x) for x in a)
+    b0, b1, b2 = (float(x) for x in b)
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def _bezier(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, n: int) -> np.ndarray:
@@ -393,10 +439,18 @@ def add_tube(scene: Scene, poly: np.ndarray, radius: float, inst: int) -> None:
         scene.capsules.append(Capsule(inst, a.copy(), b.copy(), float(radius)))
 
 
-def add_stem(scene: Scene, rng: np.random.Generator, x: float, z: float, radius: float,
-             row: int, y_top: float = -1.2, y_bottom: float = 1.2) -> np.ndarray:  # fmt: skip
+def add_stem(
+    scene: Scene,
+    rng: np.random.Generator,
+    x: float,
+    z: float,
+    radius: float,
+    row: int,
+    y_top: float = -1.2,
+    y_bottom: float = 1.2,
+) -> np.ndarray:
     """Vertical main stem with gentle lean and kinks at the nodes; returns its polyline."""
-    n = 14
+    n = 8
     ys = np.linspace(y_top, y_bottom, n)
     lean = rng.normal(0.0, 0.08)
     xs = x + lean * (ys - ys.mean()) + rng.normal(0.0, 0.006, n)
@@ -416,9 +470,18 @@ def stem_point(poly: np.ndarray, y: float) -> np.ndarray:
     return poly[i] + t * (poly[i + 1] - poly[i])
 
 
-def add_truss(scene: Scene, rng: np.random.Generator, params: SynthParams, attach: np.ndarray,
-              row: int, stem: int, out_dir: np.ndarray | None = None,
-              n_fruits: int | None = None, stage: float | None = None) -> Bunch:  # fmt: skip
+def add_truss(
+    scene: Scene,
+    rng: np.random.Generator,
+    params: SynthParams,
+    attach: np.ndarray,
+    row: int,
+    stem: int,
+    out_dir: np.ndarray | None = None,
+    n_fruits: int | None = None,
+    stage: float | None = None,
+    detail: bool = True,
+) -> Bunch:
     """A truss: peduncle from ``attach`` (on the stem), rachis, pedicels, calyces and fruits.
 
     ``out_dir`` is the horizontal direction the peduncle grows in (default: towards the camera with
@@ -440,9 +503,10 @@ def add_truss(scene: Scene, rng: np.random.Generator, params: SynthParams, attac
     p0 = np.asarray(attach, dtype=np.float64)
     p1 = p0 + out_dir * length * 0.65 - down * length * 0.25
     p2 = p0 + out_dir * length + down * length * 0.25
-    ped = _bezier(p0, p1, p2, 6)
-    stem_mat = Material(tuple(np.clip(np.array(_STEM_ALBEDO) * rng.uniform(0.9, 1.25), 0, 1)),
-                        0.05, 10.0)  # fmt: skip
+    ped = _bezier(p0, p1, p2, 5)
+    stem_mat = Material(
+        tuple(np.clip(np.array(_STEM_ALBEDO) * rng.uniform(0.9, 1.25), 0, 1)), 0.05, 10.0
+    )
     bunch = Bunch(b_index, row, stem, ped, np.zeros(3), 0.0)
     seg_len = np.linalg.norm(np.diff(ped, axis=0), axis=1)
     bunch.pick_arclength = float(params.pick_fraction * seg_len.sum())
@@ -453,7 +517,7 @@ def add_truss(scene: Scene, rng: np.random.Generator, params: SynthParams, attac
     bunch.instance_ids.append(inst)
     # rachis: hangs down from the peduncle's end, zig-zag of fruits along it
     rachis_len = max(0.05, n_fruits * radius * 1.05)
-    side = _unit(np.cross(down, out_dir))
+    side = _unit(_cross(down, out_dir))
     r0 = ped[-1]
     r2 = (
         r0
@@ -462,7 +526,7 @@ def add_truss(scene: Scene, rng: np.random.Generator, params: SynthParams, attac
         + side * rng.normal(0.0, 0.15) * rachis_len
     )
     r1 = (r0 + r2) / 2 + out_dir * rachis_len * rng.uniform(0.05, 0.2)
-    rachis = _bezier(r0, r1, r2, 6)
+    rachis = _bezier(r0, r1, r2, 4)
     inst_r = scene.add_instance(RACHIS, stem_mat, row=row, bunch=b_index)
     add_tube(scene, rachis, 0.0022, inst_r)
     bunch.instance_ids.append(inst_r)
@@ -472,41 +536,65 @@ def add_truss(scene: Scene, rng: np.random.Generator, params: SynthParams, attac
     inst_c = scene.add_instance(CALYX, calyx_mat, row=row, bunch=b_index)
     bunch.instance_ids.append(inst_c)
     total = float(np.linalg.norm(np.diff(rachis, axis=0), axis=1).sum())
-    for k in range(n_fruits):
-        s = total * (0.08 + 0.92 * (k + 0.5) / n_fruits)
-        base = polyline_points(rachis, s)[0]
-        az = (k % 2) * np.pi + rng.normal(0.0, 0.6) + np.pi / 2
-        d = _unit(np.cos(az) * side + np.sin(az) * out_dir * 0.9 + down * rng.uniform(0.1, 0.6))
-        ped_len = rng.uniform(0.008, 0.014)
-        r = radius * rng.uniform(0.9, 1.1)
-        tip = base + d * ped_len
-        center = tip + d * r * 0.9 + down * r * 0.25
-        scene.capsules.append(Capsule(inst_p, base, tip, 0.0012))
-        scene.spheres.append(Sphere(inst_c, tip + d * r * 0.25, r * 0.32))
-        # ripening proceeds from the proximal end of the truss (older fruit ripen first)
-        score = stage + 0.45 * (1.0 - k / max(n_fruits - 1, 1)) - 0.2 + rng.normal(0.0, 0.08)
-        ripeness = "red" if score > 0.66 else ("orange" if score > 0.4 else "green")
-        alb = np.array(_FRUIT_ALBEDO[ripeness]) * rng.uniform(0.85, 1.15, 3)
-        fmat = Material(tuple(np.clip(alb, 0, 1)), 0.55, float(rng.uniform(30, 70)))
-        inst_f = scene.add_instance(FRUIT, fmat, row=row, bunch=b_index, fruit=k)
-        scene.spheres.append(Sphere(inst_f, center, r))
-        bunch.fruits.append(FruitRecord(inst_f, center, r, ripeness))
+    k = np.arange(n_fruits)
+    s = total * (0.08 + 0.92 * (k + 0.5) / n_fruits)
+    base = polyline_points(rachis, s)
+    az = (k % 2) * np.pi + rng.normal(0.0, 0.6, n_fruits) + np.pi / 2
+    d = (
+        np.cos(az)[:, None] * side
+        + np.sin(az)[:, None] * out_dir * 0.9
+        + rng.uniform(0.1, 0.6, n_fruits)[:, None] * down
+    )
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    ped_len = rng.uniform(0.008, 0.014, n_fruits)
+    r = radius * rng.uniform(0.9, 1.1, n_fruits)
+    tip = base + d * ped_len[:, None]
+    center = tip + d * (r * 0.9)[:, None] + down * (r * 0.25)[:, None]
+    # ripening proceeds from the proximal end of the truss (older fruit ripen first)
+    score = stage + 0.45 * (1.0 - k / max(n_fruits - 1, 1)) - 0.2 + rng.normal(0.0, 0.08, n_fruits)
+    jitter = rng.uniform(0.85, 1.15, (n_fruits, 3))
+    shin = rng.uniform(30, 70, n_fruits)
+    for i in range(n_fruits):
+        if detail:
+            scene.capsules.append(Capsule(inst_p, base[i], tip[i], 0.0012))
+            scene.spheres.append(Sphere(inst_c, tip[i] + d[i] * r[i] * 0.25, r[i] * 0.32))
+        ripeness = "red" if score[i] > 0.66 else ("orange" if score[i] > 0.4 else "green")
+        alb = np.clip(np.array(_FRUIT_ALBEDO[ripeness]) * jitter[i], 0, 1)
+        fmat = Material((float(alb[0]), float(alb[1]), float(alb[2])), 0.55, float(shin[i]))
+        inst_f = scene.add_instance(FRUIT, fmat, row=row, bunch=b_index, fruit=i)
+        scene.spheres.append(Sphere(inst_f, center[i], float(r[i])))
+        bunch.fruits.append(FruitRecord(inst_f, center[i], float(r[i]), ripeness))
         bunch.instance_ids.append(inst_f)
     scene.bunches.append(bunch)
     return bunch
 
 
-def add_leaflet(scene: Scene, rng: np.random.Generator, origin: np.ndarray, e_u: np.ndarray,
-                normal_hint: np.ndarray, length: float, inst: int) -> Leaflet:  # fmt: skip
+def add_leaflet(
+    scene: Scene,
+    rng: np.random.Generator,
+    origin: np.ndarray,
+    e_u: np.ndarray,
+    normal_hint: np.ndarray,
+    length: float,
+    inst: int,
+) -> Leaflet:
     """One leaflet at ``origin`` pointing along ``e_u``, its blade facing ``normal_hint``."""
     e_u = _unit(e_u)
-    e_v = _unit(np.cross(normal_hint, e_u))
+    e_v = _unit(_cross(normal_hint, e_u))
     if not np.isfinite(e_v).all() or np.linalg.norm(e_v) < 0.5:
-        e_v = _unit(np.cross([0.0, 0.0, -1.0], e_u))
-    leaf = Leaflet(inst, np.asarray(origin, dtype=np.float64), e_u, e_v, float(length),
-                   float(length * rng.uniform(0.22, 0.32)), curl=float(rng.uniform(-12, 12)),
-                   droop=float(rng.uniform(-3, 3)), serration=float(rng.uniform(0.03, 0.1)),
-                   phase=float(rng.uniform(0, 2 * np.pi)))  # fmt: skip
+        e_v = _unit(_cross([0.0, 0.0, -1.0], e_u))
+    leaf = Leaflet(
+        inst,
+        np.asarray(origin, dtype=np.float64),
+        e_u,
+        e_v,
+        float(length),
+        float(length * rng.uniform(0.22, 0.32)),
+        curl=float(rng.uniform(-12, 12)),
+        droop=float(rng.uniform(-3, 3)),
+        serration=float(rng.uniform(0.03, 0.1)),
+        phase=float(rng.uniform(0, 2 * np.pi)),
+    )
     scene.leaflets.append(leaf)
     return leaf
 
@@ -516,8 +604,9 @@ def _leaf_material(rng: np.random.Generator) -> Material:
     return Material(tuple(np.clip(alb, 0, 1)), float(rng.uniform(0.05, 0.15)), 12.0, texture=1)
 
 
-def add_leaf(scene: Scene, rng: np.random.Generator, params: SynthParams, attach: np.ndarray,
-             row: int) -> None:  # fmt: skip
+def add_leaf(
+    scene: Scene, rng: np.random.Generator, params: SynthParams, attach: np.ndarray, row: int
+) -> None:
     """Compound tomato leaf: petiole from the stem with pairs of leaflets and a terminal one."""
     ang = rng.uniform(0, 2 * np.pi)
     out = _unit(np.array([np.cos(ang), rng.uniform(-0.5, 0.4), np.sin(ang) - 0.5]))
@@ -525,31 +614,42 @@ def add_leaf(scene: Scene, rng: np.random.Generator, params: SynthParams, attach
     p0 = np.asarray(attach, dtype=np.float64)
     p2 = p0 + out * length + np.array([0.0, rng.uniform(0.0, 0.12), 0.0])
     p1 = (p0 + p2) / 2 - np.array([0.0, 0.04, 0.0])
-    poly = _bezier(p0, p1, p2, 5)
+    poly = _bezier(p0, p1, p2, 4)
     mat = _leaf_material(rng)
     pet = scene.add_instance(PETIOLE, Material(_STEM_ALBEDO, 0.03, 8.0), row=row)
     add_tube(scene, poly, 0.0022, pet)
     inst = scene.add_instance(LEAF, mat, row=row)
     n_leaflets = int(rng.integers(params.leaflets_per_leaf[0], params.leaflets_per_leaf[1] + 1))
     face = _unit(np.array([rng.normal(0, 0.4), rng.uniform(-1.0, -0.2), rng.uniform(-1.0, -0.3)]))
-    total = float(np.linalg.norm(np.diff(poly, axis=0), axis=1).sum())
-    for k in range(n_leaflets):
-        terminal = k == n_leaflets - 1
-        s = total if terminal else total * (0.35 + 0.6 * (k // 2) / max(n_leaflets // 2, 1))
-        base = polyline_points(poly, s)[0]
-        axis = _unit(np.diff(poly, axis=0)[min(int(s / total * 3.99), 3)])
-        if terminal:
-            d = axis
+    seg = np.diff(poly, axis=0)
+    total = float(np.linalg.norm(seg, axis=1).sum())
+    k = np.arange(n_leaflets)
+    s = np.where(
+        k == n_leaflets - 1, total, total * (0.35 + 0.6 * (k // 2) / max(n_leaflets // 2, 1))
+    )
+    bases = polyline_points(poly, s)
+    seg_i = np.minimum((s / total * (len(seg) - 0.01)).astype(int), len(seg) - 1)
+    axes = seg[seg_i] / np.linalg.norm(seg[seg_i], axis=1, keepdims=True)
+    jit = rng.normal(0, 0.15, (n_leaflets, 3))
+    mix = rng.uniform(0.3, 0.9, n_leaflets)
+    faces = face + rng.normal(0, 0.25, (n_leaflets, 3))
+    lengths = rng.uniform(*params.leaflet_length_m, n_leaflets)
+    for i in range(n_leaflets):
+        if i == n_leaflets - 1:
+            d = axes[i]
         else:
-            sgn = 1.0 if k % 2 == 0 else -1.0
-            d = _unit(sgn * _unit(np.cross(face, axis)) + axis * rng.uniform(0.3, 0.9))
-        d = _unit(d + rng.normal(0, 0.15, 3))
-        add_leaflet(scene, rng, base, d, face + rng.normal(0, 0.25, 3),
-                    rng.uniform(*params.leaflet_length_m), inst)  # fmt: skip
+            sgn = 1.0 if i % 2 == 0 else -1.0
+            d = sgn * _unit(_cross(face, axes[i])) + axes[i] * mix[i]
+        add_leaflet(scene, rng, bases[i], _unit(_unit(d) + jit[i]), faces[i], lengths[i], inst)
 
 
-def add_covering_leaf(scene: Scene, rng: np.random.Generator, point: np.ndarray,
-                      gap_m: float = 0.03, length: float = 0.085) -> Leaflet:  # fmt: skip
+def add_covering_leaf(
+    scene: Scene,
+    rng: np.random.Generator,
+    point: np.ndarray,
+    gap_m: float = 0.03,
+    length: float = 0.085,
+) -> Leaflet:
     """A leaflet between the camera and ``point`` whose blade centre sits on the viewing ray.
 
     Used to make a bunch non-pickable *by construction* (its picking point is hidden).
@@ -558,12 +658,21 @@ def add_covering_leaf(scene: Scene, rng: np.random.Generator, point: np.ndarray,
     ray = _unit(point)
     centre = point - ray * gap_m
     ang = rng.uniform(0, 2 * np.pi)
-    e_u = _unit(np.cross(ray, [np.cos(ang), np.sin(ang), 0.0]))
+    e_u = _unit(_cross(ray, [np.cos(ang), np.sin(ang), 0.0]))
     origin = centre - e_u * length * 0.5
     inst = scene.add_instance(LEAF, _leaf_material(rng))
-    leaf = Leaflet(inst, origin, e_u, _unit(np.cross(-ray, e_u)), float(length),
-                   float(length * 0.3), curl=float(rng.uniform(-6, 6)), droop=0.0,
-                   serration=0.05, phase=float(rng.uniform(0, 6.28)))  # fmt: skip
+    leaf = Leaflet(
+        inst,
+        origin,
+        e_u,
+        _unit(_cross(-ray, e_u)),
+        float(length),
+        float(length * 0.3),
+        curl=float(rng.uniform(-6, 6)),
+        droop=0.0,
+        serration=0.05,
+        phase=float(rng.uniform(0, 6.28)),
+    )
     scene.leaflets.append(leaf)
     return leaf
 
@@ -594,13 +703,19 @@ def generate_scene(params: SynthParams, rng: np.random.Generator) -> Scene:
                 attach = stem_point(poly, y_att)
                 # offset the attachment to the stem surface towards the camera
                 attach = attach + np.array([0.0, 0.0, -0.004])
-                bunch = add_truss(scene, rng, params, attach, row, si)
+                bunch = add_truss(scene, rng, params, attach, row, si, detail=row == 0)
                 if row == 0 and rng.random() < params.occlusion_rate:
-                    add_covering_leaf(scene, rng, bunch.pick_point,
-                                      gap_m=rng.uniform(0.015, 0.06),
-                                      length=rng.uniform(0.06, 0.1))  # fmt: skip
+                    add_covering_leaf(
+                        scene,
+                        rng,
+                        bunch.pick_point,
+                        gap_m=rng.uniform(0.015, 0.06),
+                        length=rng.uniform(0.06, 0.1),
+                    )
                     bunch.covered_by_construction = True
             n_lv = int(rng.integers(params.leaves_per_stem[0], params.leaves_per_stem[1] + 1))
+            if row > 0:  # far row: fewer, cheaper leaves (they are small on screen)
+                n_lv = (n_lv + 1) // 2
             for _ in range(n_lv):
                 attach = stem_point(poly, rng.uniform(-half_h * 1.3, half_h * 1.3))
                 add_leaf(scene, rng, params, attach, row)
@@ -612,10 +727,13 @@ def generate_scene(params: SynthParams, rng: np.random.Generator) -> Scene:
     if rng.random() < params.motion_blur_prob:
         blur = int(rng.integers(params.motion_blur_px[0], params.motion_blur_px[1] + 1))
     scene.lighting = Lighting(
-        sun_dir=sun_dir, sun=float(rng.uniform(*params.sun)),
-        ambient=float(rng.uniform(*params.ambient)), wb_gains=wb / wb.mean(),
-        exposure=float(rng.uniform(*params.exposure)), blur_px=blur,
+        sun_dir=sun_dir,
+        sun=float(rng.uniform(*params.sun)),
+        ambient=float(rng.uniform(*params.ambient)),
+        wb_gains=wb / wb.mean(),
+        exposure=float(rng.uniform(*params.exposure)),
+        blur_px=blur,
         blur_angle_deg=float(rng.uniform(0, 180)),
         color_noise=float(rng.uniform(*params.color_noise)),
-    )  # fmt: skip
+    )
     return scene

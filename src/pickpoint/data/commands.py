@@ -1,0 +1,123 @@
+"""Sub-commands of the data room: ``pickpoint synth`` and ``pickpoint check-labels``.
+
+Registration is cheap; the heavy imports happen inside the handlers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--size {text!r}: expected WIDTHxHEIGHT, e.g. 640x480"
+        ) from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise argparse.ArgumentTypeError(f"--size {text!r}: width and height must be 16..8192")
+    return w, h
+
+
+def _synth(args: argparse.Namespace) -> int:
+    import yaml
+
+    from pickpoint.data.split import parse_ratios
+    from pickpoint.data.synth import SynthParams
+    from pickpoint.data.writer import write_dataset
+    from pickpoint.errors import ConfigError, FileFormatError
+
+    base: dict = {}
+    if args.params:
+        try:
+            base = yaml.safe_load(open(args.params, encoding="utf-8")) or {}
+        except OSError as exc:
+            raise FileFormatError(f"{args.params}: cannot read ({exc})") from None
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{args.params}: not valid YAML ({exc})") from None
+    w, h = args.size
+    params = SynthParams.from_dict({**base, "width": w, "height": h})
+    stats = write_dataset(
+        args.out,
+        args.n,
+        seed=args.seed,
+        params=params,
+        ratios=parse_ratios(args.split),
+        coco=args.coco,
+        labelme=args.labelme,
+        sheet=args.contact_sheet,
+        augment=args.augment,
+        occluded_visibility=args.occluded_visibility,
+        progress=not args.quiet,
+    )
+    d = stats.to_dict()
+    print(
+        f"wrote {d['images']} images from {d['frames']} frames to {args.out} "
+        f"(train/val/test {d['per_split']['train']}/{d['per_split']['val']}/"
+        f"{d['per_split']['test']}); bunches: {d['pickable']} pickable, {d['non_pickable']} "
+        f"non-pickable, {d['labelled_bunches_per_frame']} per frame; "
+        f"{stats.frames / max(stats.seconds, 1e-9):.1f} frames/s"
+    )
+    return 0
+
+
+def _check(args: argparse.Namespace) -> int:
+    from pickpoint.data.check import check_dataset
+
+    kpt = tuple(int(v) for v in args.kpt_shape.split(",")) if args.kpt_shape else None
+    names = args.names.split(",") if args.names else None
+    defects = check_dataset(args.dataset, kpt_shape=kpt, names=names)
+    for d in defects:
+        print(d)
+    if defects:
+        print(f"check-labels: {len(defects)} defect(s) in {args.dataset}", file=sys.stderr)
+        return 1
+    print(f"check-labels: {args.dataset}: no defects")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "synth",
+        help="generate a synthetic RGB-D pose dataset with exact labels",
+        description="Procedural greenhouse RGB-D scenes (seed 000 §2.1) written as an "
+        "Ultralytics pose dataset plus raw ground truth. See docs/data.md.",
+    )
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--n", type=int, default=500, help="number of frames (default 500)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--size", type=_size, default=(640, 480), help="WIDTHxHEIGHT (default 640x480)")
+    p.add_argument("--split", default="8:1:1", help="train:val:test ratios (default 8:1:1)")
+    p.add_argument(
+        "--augment",
+        choices=("none", "x5", "x7"),
+        default="none",
+        help="offline augmentation: x5 = seed 000 §2.1.2, x7 = seed 001 §2.3",
+    )
+    p.add_argument(
+        "--occluded-visibility",
+        type=int,
+        choices=(0, 1),
+        default=0,
+        help="keypoint of non-pickable bunches: 0 = unlabelled (seed 000), "
+        "1 = occluded point with v=1 (seed 001 pi_NO)",
+    )
+    p.add_argument("--params", help="YAML file with SynthParams fields to override")
+    p.add_argument("--coco", action="store_true", help="also write COCO keypoints JSON per split")
+    p.add_argument("--labelme", action="store_true", help="also write LabelMe JSON per frame")
+    p.add_argument("--contact-sheet", action="store_true", help="write contact_sheet.png")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_synth)
+
+    c = subparsers.add_parser(
+        "check-labels",
+        help="report every defect of a YOLO-pose dataset (file:line)",
+        description="Checks column counts, class ids, coordinate ranges, keypoints in boxes, "
+        "duplicates and image/label pairing. Exit code 1 when any defect is found.",
+    )
+    c.add_argument("dataset", help="dataset folder (with data.yaml) or the data.yaml itself")
+    c.add_argument("--kpt-shape", help="K,D when there is no data.yaml (e.g. 1,3)")
+    c.add_argument("--names", help="comma-separated class names when there is no data.yaml")
+    c.set_defaults(func=_check)

@@ -1,0 +1,523 @@
+"""Vectorised z-buffer renderer for :class:`~pickpoint.data.synth.scene.Scene`.
+
+Each primitive is ray-cast exactly inside its projected bounding box (rays through pixel centres,
+the pinhole model of :func:`pickpoint.rgbd.project`), and wins a pixel when it is nearer than what
+is in the z-buffer. The buffers (depth, instance id, normal, texture) are then shaded in one pass:
+hemispherical ambient + Lambert sun + a weak camera-mounted fill light, Blinn-Phong specular on
+glossy materials (fruit), exposure and white balance, sRGB gamma, optional linear motion blur and
+sensor noise. Depth goes through a time-of-flight-like sensor model (:func:`sensor_depth`).
+
+No per-pixel Python loops: the cost is a few NumPy operations per primitive on its bounding box
+plus about forty full-frame operations.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from pickpoint.data.synth.scene import BACKGROUND, Scene, SynthParams
+
+_FAR = np.float32(1e4)
+
+
+@dataclass
+class RenderOutput:
+    """What :func:`render` returns.
+
+    ``color``: (H, W, 3) uint8 RGB. ``depth_mm``: (H, W) uint16, 0 = no reading (sensor model
+    applied). ``depth_true_m``: (H, W) float32 exact z of the visible surface (inf where
+    background beyond the scene). ``instances``: (H, W) int32 index into ``scene.instances``
+    (0 = background). ``specular``: (H, W) float32 specular term (used for depth holes).
+    """
+
+    color: np.ndarray
+    depth_mm: np.ndarray
+    depth_true_m: np.ndarray
+    instances: np.ndarray
+    specular: np.ndarray
+
+
+class _Buffers:
+    def __init__(self, scene: Scene) -> None:
+        h, w = scene.height, scene.width
+        self.h, self.w = h, w
+        self.z = np.full((h, w), np.inf, dtype=np.float32)
+        self.inst = np.zeros((h, w), dtype=np.int32)
+        self.n = np.zeros((3, h, w), dtype=np.float32)
+        self.n[2] = -1.0
+        self.tex = np.ones((h, w), dtype=np.float32)
+        self.dx = ((np.arange(w, dtype=np.float64) - scene.cx) / scene.fx).astype(np.float32)
+        self.dy = ((np.arange(h, dtype=np.float64) - scene.cy) / scene.fy).astype(np.float32)
+        self.scene = scene
+
+    def _unused_bbox(self, pts: np.ndarray, margin_m: float) -> tuple[int, int, int, int] | None:
+        """Pixel box ``(x0, x1, y0, y1)`` (exclusive ends) of 3D points grown by ``margin_m``."""
+        z = pts[:, 2]
+        if z.min() - margin_m <= 0.02:
+            return None
+        s = self.scene
+        u = s.fx * pts[:, 0] / z + s.cx
+        v = s.fy * pts[:, 1] / z + s.cy
+        m = margin_m * s.fx / (z.min() - margin_m) + 1.5
+        x0 = max(int(np.floor(u.min() - m)), 0)
+        x1 = min(int(np.ceil(u.max() + m)) + 1, self.w)
+        y0 = max(int(np.floor(v.min() - m)), 0)
+        y1 = min(int(np.ceil(v.max() + m)) + 1, self.h)
+        if x0 >= x1 or y0 >= y1:
+            return None
+        return x0, x1, y0, y1
+
+    def write(self, box, z, inst, nx, ny, nz, tex=None) -> None:  # noqa: ANN001
+        x0, x1, y0, y1 = box
+        zr = self.z[y0:y1, x0:x1]
+        m = z < zr
+        if not m.any():
+            return
+        np.copyto(zr, z, where=m)
+        np.copyto(self.inst[y0:y1, x0:x1], np.int32(inst), where=m)
+        np.copyto(self.n[0, y0:y1, x0:x1], nx, where=m)
+        np.copyto(self.n[1, y0:y1, x0:x1], ny, where=m)
+        np.copyto(self.n[2, y0:y1, x0:x1], nz, where=m)
+        np.copyto(self.tex[y0:y1, x0:x1], np.float32(1.0) if tex is None else tex, where=m)
+
+
+def _pad(v: np.ndarray) -> np.ndarray:
+    """Bucket sizes: multiples of 8 up to 64 px, then of 32 (bounded padding waste)."""
+    return np.where(v <= 64, (v + 7) // 8 * 8, (v + 31) // 32 * 32)
+
+
+def _boxes(buf: _Buffers, pts: np.ndarray, margin: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Pixel boxes of K primitives from their 3D extreme points ``(K, M, 3)`` and margins (K,)."""
+    s = buf.scene
+    z = pts[..., 2]
+    zmin = z.min(axis=1) - margin
+    ok = zmin > 0.02
+    zs = np.where(z > 0.02, z, 1.0)
+    u = s.fx * pts[..., 0] / zs + s.cx
+    v = s.fy * pts[..., 1] / zs + s.cy
+    m = margin * s.fx / np.where(ok, zmin, 1.0) + 1.5
+    x0 = np.maximum(np.floor(u.min(axis=1) - m), 0).astype(np.int64)
+    x1 = np.minimum(np.ceil(u.max(axis=1) + m) + 1, buf.w).astype(np.int64)
+    y0 = np.maximum(np.floor(v.min(axis=1) - m), 0).astype(np.int64)
+    y1 = np.minimum(np.ceil(v.max(axis=1) + m) + 1, buf.h).astype(np.int64)
+    ok &= (x1 > x0) & (y1 > y0)
+    return x0, x1, y0, y1, ok
+
+
+def _rasterize_batched(buf: _Buffers, boxes: tuple[np.ndarray, ...], kernel, params: dict) -> None:  # noqa: ANN001
+    """Run ``kernel`` on bucketed, padded bounding boxes and z-test the fragments into ``buf``.
+
+    ``kernel(dx, dy, p)`` gets ray slopes ``dx`` (K, 1, BW), ``dy`` (K, BH, 1) and the primitive
+    parameters ``p`` (each (K, 1, 1)); it returns the depth ``z`` (K, BH, BW) (``inf`` where the
+    ray misses) and ``attrs(sel)``, a function returning ``(nx, ny, nz, tex)`` for the flat
+    indices ``sel`` of the fragments that won the z-test (``tex`` may be None), so that normals
+    and textures are only computed for visible pixels.
+    """
+    x0, x1, y0, y1, ok = boxes
+    keys = _pad(y1 - y0) * 100000 + _pad(x1 - x0)
+    bz = buf.z.reshape(-1)
+    for key in np.unique(keys[ok]):
+        ks = np.nonzero(ok & (keys == key))[0]
+        bh, bw = int(key // 100000), int(key % 100000)
+        xs = x0[ks, None] + np.arange(bw)
+        ys = y0[ks, None] + np.arange(bh)
+        dx = ((xs - buf.scene.cx) / buf.scene.fx).astype(np.float32)[:, None, :]
+        dy = ((ys - buf.scene.cy) / buf.scene.fy).astype(np.float32)[:, :, None]
+        p = {k: v[ks].reshape(-1, 1, 1) for k, v in params.items()}
+        z, attrs = kernel(dx, dy, p)
+        mask = np.isfinite(z)
+        mask &= (xs < x1[ks, None])[:, None, :]
+        mask &= (ys < y1[ks, None])[:, :, None]
+        flat = np.flatnonzero(mask)
+        if flat.size == 0:
+            continue
+        idx = (ys[:, :, None] * buf.w + xs[:, None, :]).reshape(-1)[flat]
+        zf = z.reshape(-1)[flat]
+        np.minimum.at(bz, idx, zf)
+        win = zf == bz[idx]
+        sel = flat[win]
+        iw = idx[win]
+        nx, ny, nz, tex = attrs(sel)
+        buf.inst.reshape(-1)[iw] = p["inst"].reshape(-1)[sel // (bh * bw)]
+        buf.n[0].reshape(-1)[iw] = nx
+        buf.n[1].reshape(-1)[iw] = ny
+        buf.n[2].reshape(-1)[iw] = nz
+        buf.tex.reshape(-1)[iw] = 1.0 if tex is None else tex
+
+
+def _split(sel: np.ndarray, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    k, rem = np.divmod(sel, shape[1] * shape[2])
+    i, j = np.divmod(rem, shape[2])
+    return k, i, j
+
+
+def _sphere_kernel(dx, dy, p):  # noqa: ANN001, ANN202
+    cx, cy, cz, r = p["cx"], p["cy"], p["cz"], p["r"]
+    a = dx * dx + dy * dy + 1.0
+    b = dx * cx + dy * cy + cz
+    c = cx * cx + cy * cy + cz * cz - r * r
+    disc = b * b - a * c
+    t = (b - np.sqrt(np.maximum(disc, 0))) / a
+    z = np.where(disc > 0, t, np.inf).astype(np.float32)
+
+    def attrs(sel):  # noqa: ANN001, ANN202
+        k, i, j = _split(sel, z.shape)
+        ts, dxs, dys = t.reshape(-1)[sel], dx[k, 0, j], dy[k, i, 0]
+        inv_r = 1.0 / r.reshape(-1)[k]
+        return (
+            (ts * dxs - cx.reshape(-1)[k]) * inv_r,
+            (ts * dys - cy.reshape(-1)[k]) * inv_r,
+            (ts - cz.reshape(-1)[k]) * inv_r,
+            None,
+        )
+
+    return z, attrs
+
+
+def _capsule_kernel(dx, dy, p):  # noqa: ANN001, ANN202
+    ax, ay, az, bx_, by_, bz_, r = (p[k] for k in ("ax", "ay", "az", "bx", "by", "bz", "r"))
+    bax, bay, baz = bx_ - ax, by_ - ay, bz_ - az
+    baba = bax * bax + bay * bay + baz * baz
+    baoa = -(bax * ax + bay * ay + baz * az)
+    oaoa = ax * ax + ay * ay + az * az
+    dd = (dx * dx + 1.0) + dy * dy
+    bard = (dx * bax + baz) + dy * bay
+    rdoa = (dx * -ax - az) + dy * -ay
+    qa = baba * dd - bard * bard
+    qb = baba * rdoa - baoa * bard
+    qc = baba * oaoa - baoa * baoa - r * r * baba
+    h = qb * qb - qa * qc
+    t_body = (-qb - np.sqrt(np.maximum(h, 0))) / np.maximum(qa, 1e-12)
+    y = baoa + t_body * bard
+    body = (h > 0) & (y > 0) & (y < baba)
+    use_b = y >= baba
+    ccx = np.where(use_b, bx_, ax)
+    ccy = np.where(use_b, by_, ay)
+    ccz = np.where(use_b, bz_, az)
+    bb = dx * ccx + dy * ccy + ccz
+    cc = ccx * ccx + ccy * ccy + ccz * ccz - r * r
+    hc = bb * bb - dd * cc
+    t_cap = (bb - np.sqrt(np.maximum(hc, 0))) / dd
+    t = np.where(body, t_body, t_cap)
+    z = np.where(body | (hc > 0), t, np.inf).astype(np.float32)
+
+    def attrs(sel):  # noqa: ANN001, ANN202
+        k, i, j = _split(sel, z.shape)
+        g = {
+            n: v.reshape(-1)[k]
+            for n, v in (
+                ("ax", ax),
+                ("ay", ay),
+                ("az", az),
+                ("bax", bax),
+                ("bay", bay),
+                ("baz", baz),
+                ("baba", baba),
+                ("r", r),
+            )
+        }
+        ts, bs = t.reshape(-1)[sel], body.reshape(-1)[sel]
+        kk = np.clip(y.reshape(-1)[sel] / g["baba"], 0.0, 1.0)
+        inv_r = 1.0 / g["r"]
+        nx = ts * dx[k, 0, j] - np.where(bs, g["ax"] + kk * g["bax"], ccx.reshape(-1)[sel])
+        ny = ts * dy[k, i, 0] - np.where(bs, g["ay"] + kk * g["bay"], ccy.reshape(-1)[sel])
+        nz = ts - np.where(bs, g["az"] + kk * g["baz"], ccz.reshape(-1)[sel])
+        return nx * inv_r, ny * inv_r, nz * inv_r, None
+
+    return z, attrs
+
+
+def _leaflet_kernel(dx, dy, p):  # noqa: ANN001, ANN202
+    ox, oy, oz = p["ox"], p["oy"], p["oz"]
+    ux, uy, uz, vx, vy, vz = (p[k] for k in ("ux", "uy", "uz", "vx", "vy", "vz"))
+    nx0, ny0, nz0 = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    L, W, curl, droop = p["L"], p["W"], p["curl"], p["droop"]
+    nd = (dx * nx0 + nz0) + dy * ny0
+    nd[np.abs(nd) < 1e-6] = 1e-6
+    t = (nx0 * ox + ny0 * oy + nz0 * oz) / nd
+    # s = ((t*d - o) . u) / L, computed separably: the (K,1,BW) and (K,BH,1) parts first
+    s = (t * ((dx * (ux / L) + uz / L) + dy * (uy / L))) - (ox * ux + oy * uy + oz * uz) / L
+    v = (t * ((dx * (vx / W) + vz / W) + dy * (vy / W))) - (ox * vx + oy * vy + oz * vz) / W
+    sc = np.clip(s, 0.0, 1.0)
+    # ovate outline, widest at ~35 % of the length, pointed tip, serrated margin (triangle wave)
+    om = 1.0 - sc
+    saw = np.abs((sc * 7.0 + p["phase"]) % 1.0 - 0.5)
+    outline = (4.1 * sc * om * (om + 0.25)) * (1.0 - p["serr"] + 2.0 * p["serr"] * saw)
+    av = np.abs(v)
+    inside = (s >= p["s0"]) & (s < p["s1"]) & (av <= outline) & (t > 0.02)
+    vw, sl = v * W, s * L
+    z = np.where(inside, t + (curl * vw * vw + droop * sl * sl) * nz0, np.inf).astype(np.float32)
+
+    def attrs(sel):  # noqa: ANN001, ANN202
+        k, i, j = _split(sel, z.shape)
+
+        def g(a):  # noqa: ANN001, ANN202
+            return a.reshape(-1)[k]
+
+        vs, ss, ols = v.reshape(-1)[sel], s.reshape(-1)[sel], outline.reshape(-1)[sel]
+        dxs, dys = dx[k, 0, j], dy[k, i, 0]
+        gv, gu = 2 * g(curl) * vs * g(W), 2 * g(droop) * ss * g(L)
+        nx = g(nx0) - gv * g(vx) - gu * g(ux)
+        ny = g(ny0) - gv * g(vy) - gu * g(uy)
+        nz = g(nz0) - gv * g(vz) - gu * g(uz)
+        inv = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
+        inv = np.where(nx * dxs + ny * dys + nz > 0, -inv, inv)  # two-sided: face the camera
+        # texture: pale midrib, lateral veins, darker margins, paler underside
+        avs = np.abs(vs)
+        mid = np.maximum(1.0 - avs * 12.0, 0.0)
+        tex = 1.0 + 0.55 * mid * mid
+        veins = np.abs(((ss * 7.0 - avs * 1.6 + g(p["phase"])) % 1.0) - 0.5) < 0.06
+        tex = tex + 0.25 * (veins & (avs < ols * 0.85))
+        rim = avs / np.maximum(ols, 1e-3)
+        rim *= rim
+        tex = tex * (1.0 - 0.25 * rim * rim)
+        tex = np.where(inv < 0, tex, tex * 1.35)
+        return nx * inv, ny * inv, nz * inv, tex
+
+    return z, attrs
+
+
+def _background(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """Greenhouse backdrop: dark mottled foliage of farther rows with bright roof/glass gaps.
+
+    Computed at a quarter of the resolution and up-sampled (it is out of focus anyway).
+    Returns linear RGB (H, W, 3) float32 and depth (H, W) float32 (inf in the gaps).
+    """
+    h, w = scene.height, scene.width
+    sh, sw = max(h // 4, 2), max(w // 4, 2)
+    rng = np.random.default_rng(scene.background_seed)
+
+    def smooth(gh: int, gw: int) -> np.ndarray:
+        small = rng.random((gh, gw), dtype=np.float32)
+        return cv2.resize(small, (sw, sh), interpolation=cv2.INTER_CUBIC)
+
+    coarse = smooth(5, 7)
+    mid = smooth(18, 24)
+    fine = rng.random((sh, sw), dtype=np.float32)
+    yy = np.linspace(0.0, 1.0, sh, dtype=np.float32)[:, None]
+    gap = (coarse * 0.7 + mid * 0.3 - yy * 0.35) > 0.68
+    foliage = 0.5 + 0.9 * mid * (0.6 + 0.4 * fine)
+    tint = rng.uniform(0.8, 1.2, 3).astype(np.float32)
+    base = np.array([0.025, 0.06, 0.014], dtype=np.float32) * tint
+    col = foliage[..., None] * base
+    sky = np.array([0.55, 0.6, 0.62], dtype=np.float32) * np.float32(rng.uniform(0.6, 1.3))
+    np.copyto(col, (1.05 - 0.3 * yy)[..., None] * sky, where=gap[..., None])
+    depth = np.where(gap, np.float32(1e4), scene.background_depth_m + (mid - 0.5) * 0.6)
+    col = cv2.resize(col, (w, h), interpolation=cv2.INTER_LINEAR)
+    depth = cv2.resize(depth.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
+    depth[depth >= 1e4] = np.inf
+    return col, depth
+
+
+@functools.lru_cache(maxsize=4)
+def _noise_bank(h: int, w: int) -> np.ndarray:
+    """A fixed (seeded) bank of standard-normal float32 noise, bigger than the frame."""
+    return np.random.default_rng(0x5EED).standard_normal((h + 61, w + 67), dtype=np.float32)
+
+
+def _gaussian(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
+    """Standard-normal (H, W) noise: a random window of the bank, randomly flipped.
+
+    Drawing 300k normals per frame costs more than the rest of the shading; a window into a
+    fixed bank at a per-frame random offset (from ``rng``) is deterministic and as good for
+    sensor noise.
+    """
+    h, w = shape
+    bank = _noise_bank(h, w)
+    oy, ox, flip = (int(v) for v in rng.integers(0, (62, 68, 4)))
+    win = bank[oy : oy + h, ox : ox + w]
+    if flip & 1:
+        win = win[::-1]
+    if flip & 2:
+        win = win[:, ::-1]
+    return win
+
+
+def _motion_kernel(length: int, angle_deg: float) -> np.ndarray:
+    k = np.zeros((length, length), dtype=np.float32)
+    k[length // 2, :] = 1.0
+    rot = cv2.getRotationMatrix2D(((length - 1) / 2, (length - 1) / 2), angle_deg, 1.0)
+    k = cv2.warpAffine(k, rot, (length, length))
+    return k / k.sum()
+
+
+def rasterize(scene: Scene) -> _Buffers:
+    """Fill the z-buffer, instance, normal and texture buffers for all primitives."""
+    buf = _Buffers(scene)
+    f32 = np.float32
+    if scene.spheres:
+        c = np.array([s.center for s in scene.spheres], dtype=np.float64)
+        r = np.array([s.radius for s in scene.spheres], dtype=np.float64)
+        prm = {"cx": c[:, 0], "cy": c[:, 1], "cz": c[:, 2], "r": r}
+        prm = {k: v.astype(f32) for k, v in prm.items()}
+        prm["inst"] = np.array([s.inst for s in scene.spheres])
+        _rasterize_batched(buf, _boxes(buf, c[:, None, :], r), _sphere_kernel, prm)
+    if scene.capsules:
+        a = np.array([c.a for c in scene.capsules], dtype=np.float64)
+        b = np.array([c.b for c in scene.capsules], dtype=np.float64)
+        r = np.array([c.radius for c in scene.capsules], dtype=np.float64)
+        inst = np.array([c.inst for c in scene.capsules])
+        # split capsules whose projection is long (diagonal boxes waste pixels)
+        zz = np.maximum(np.minimum(a[:, 2], b[:, 2]), 0.05)
+        plen = np.hypot(a[:, 0] - b[:, 0], a[:, 1] - b[:, 1]) * scene.fx / zz
+        pieces = np.clip(np.ceil(plen / 32.0), 1, 64).astype(np.int64)
+        rep = np.repeat(np.arange(len(r)), pieces)
+        first = np.repeat(np.cumsum(pieces) - pieces, pieces)
+        f0 = ((np.arange(rep.size) - first) / pieces[rep])[:, None]
+        f1 = f0 + 1.0 / pieces[rep][:, None]
+        a, b = a[rep] + f0 * (b[rep] - a[rep]), a[rep] + f1 * (b[rep] - a[rep])
+        r, inst = r[rep], inst[rep]
+        prm = {
+            "ax": a[:, 0],
+            "ay": a[:, 1],
+            "az": a[:, 2],
+            "bx": b[:, 0],
+            "by": b[:, 1],
+            "bz": b[:, 2],
+            "r": r,
+        }
+        prm = {k: v.astype(f32) for k, v in prm.items()}
+        prm["inst"] = inst
+        _rasterize_batched(buf, _boxes(buf, np.stack([a, b], axis=1), r), _capsule_kernel, prm)
+    if scene.leaflets:
+        lf = scene.leaflets
+        o = np.array([x.origin for x in lf])
+        eu = np.array([x.e_u for x in lf])
+        ev = np.array([x.e_v for x in lf])
+        n = np.cross(eu, ev)
+        L = np.array([x.length for x in lf])
+        W = np.array([x.half_width for x in lf])
+        curl = np.array([x.curl for x in lf])
+        droop = np.array([x.droop for x in lf])
+        hmax = np.abs(curl) * W * W + np.abs(droop) * L * L
+        # two pieces along the midrib (s in [0, 0.4] and [0.4, 1]): tighter boxes
+        nl = len(lf)
+        s0 = np.concatenate([np.zeros(nl), np.full(nl, 0.4)])
+        s1 = np.concatenate([np.full(nl, 0.4), np.ones(nl)])
+        half = np.concatenate([np.full(nl, 0.8), np.full(nl, 1.0)])  # max outline in the piece
+        o, eu, ev, n = (np.concatenate([x, x]) for x in (o, eu, ev, n))
+        L, W, curl, droop, hmax = (np.concatenate([x, x]) for x in (L, W, curl, droop, hmax))
+        corners = np.stack(
+            [
+                o
+                + a_[:, None] * L[:, None] * eu
+                + b_ * (half * W)[:, None] * ev
+                + c_ * hmax[:, None] * n
+                for a_ in (s0, s1)
+                for b_ in (-1, 1)
+                for c_ in (-1, 1)
+            ],
+            axis=1,
+        )
+        prm = {
+            "ox": o[:, 0],
+            "oy": o[:, 1],
+            "oz": o[:, 2],
+            "ux": eu[:, 0],
+            "uy": eu[:, 1],
+            "uz": eu[:, 2],
+            "vx": ev[:, 0],
+            "vy": ev[:, 1],
+            "vz": ev[:, 2],
+            "L": L,
+            "W": W,
+            "curl": curl,
+            "droop": droop,
+            "serr": np.array([x.serration for x in lf]),
+            "phase": np.array([x.phase for x in lf]),
+        }
+        prm["serr"] = np.concatenate([prm["serr"], prm["serr"]])
+        prm["phase"] = np.concatenate([prm["phase"], prm["phase"]])
+        prm["s0"], prm["s1"] = s0, s1
+        prm = {k: v.astype(f32) for k, v in prm.items()}
+        inst = np.array([x.inst for x in lf])
+        prm["inst"] = np.concatenate([inst, inst])
+        _rasterize_batched(buf, _boxes(buf, corners, np.zeros(len(o))), _leaflet_kernel, prm)
+    return buf
+
+
+def sensor_depth(
+    z_m: np.ndarray,
+    luma: np.ndarray,
+    specular: np.ndarray,
+    params: SynthParams,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Time-of-flight-like depth from exact z (metres) -> uint16 mm, 0 = no reading.
+
+    Noise sigma grows with distance (``depth_sigma_mm + depth_sigma_mm_per_m2 * z^2``); flying
+    pixels at depth edges (values mixed between foreground and background); blob-shaped holes on
+    dark or specular surfaces; zero outside ``depth_range_m``.
+    """
+    h, w = z_m.shape
+    z = np.where(np.isfinite(z_m), z_m, _FAR).astype(np.float32)
+    kernel = np.ones((3, 3), np.uint8)
+    zmax = cv2.dilate(z, kernel)
+    zmin = cv2.erode(z, kernel)
+    edge = (zmax - zmin) > (0.02 + 0.03 * zmin)
+    if params.flying_pixel_prob > 0:
+        ei = np.flatnonzero(edge)
+        fly = ei[rng.random(ei.size) < params.flying_pixel_prob]
+        mix = rng.random(fly.size).astype(np.float32)
+        lo_, hi_ = zmin.reshape(-1)[fly], zmax.reshape(-1)[fly]
+        z.reshape(-1)[fly] = lo_ + mix * (np.minimum(hi_, lo_ + 1.5) - lo_)
+    sigma = (params.depth_sigma_mm + params.depth_sigma_mm_per_m2 * z * z) * 1e-3
+    z = z + _gaussian(rng, (h, w)) * sigma
+    if params.hole_prob > 0:
+        small = rng.random((max(h // 6, 1), max(w // 6, 1)), dtype=np.float32)
+        blob = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+        risky = (luma < params.hole_dark_luma) | (specular > params.hole_specular)
+        holes = risky & (blob < params.hole_prob)
+        z = np.where(holes, 0.0, z)
+    lo, hi = params.depth_range_m
+    valid = (z >= lo) & (z <= hi)
+    return np.where(valid, np.round(z * 1000.0), 0).astype(np.uint16)
+
+
+def render(scene: Scene, params: SynthParams, rng: np.random.Generator) -> RenderOutput:
+    """Render colour, sensor depth, exact depth and the instance buffer of ``scene``."""
+    buf = rasterize(scene)
+    lut = scene.lookup_tables()
+    light = scene.lighting
+    inst = buf.inst
+    bg = inst == BACKGROUND
+    bg_col, bg_z = _background(scene)
+    z_true = np.where(bg, bg_z, buf.z)
+
+    nx, ny, nz = buf.n
+    sd = light.sun_dir.astype(np.float32)
+    lam = np.maximum(nx * sd[0] + ny * sd[1] + nz * sd[2], 0.0)
+    fill = np.maximum(-nz, 0.0)
+    shade = light.ambient * (0.75 - 0.35 * ny) + light.sun * lam + 0.25 * fill
+    albedo = np.take(lut["albedo"], inst, axis=0)
+    col = albedo * (shade * buf.tex)[..., None]
+    # Blinn-Phong on glossy materials only (view direction ~ -z)
+    spec_lut = lut["specular"]
+    spec = np.zeros_like(shade)
+    gi = np.flatnonzero(np.take(spec_lut > 0.2, inst))
+    if gi.size:
+        hv = sd + np.array([0.0, 0.0, -1.0], dtype=np.float32)
+        hv /= np.linalg.norm(hv)
+        ig = inst.reshape(-1)[gi]
+        gx, gy, gz = nx.reshape(-1)[gi], ny.reshape(-1)[gi], nz.reshape(-1)[gi]
+        nh = np.maximum(gx * hv[0] + gy * hv[1] + gz * hv[2], 0.0)
+        nf = np.maximum(-gz, 0.0)
+        sh = np.take(lut["shininess"], ig)
+        spec.reshape(-1)[gi] = np.take(spec_lut, ig) * (light.sun * nh**sh + 0.35 * nf ** (sh * 2))
+    col += spec[..., None]
+    np.copyto(col, bg_col, where=bg[..., None])
+    gain = (light.exposure * light.wb_gains).astype(np.float32)
+    # display gamma 2.0 (sqrt) instead of 2.2: same look, a third of the cost
+    img = (np.sqrt(np.minimum(col * gain, 1.0)) * 255.0 + 0.5).astype(np.uint8)
+    if light.blur_px > 1:
+        img = cv2.filter2D(img, -1, _motion_kernel(light.blur_px, light.blur_angle_deg))
+    if light.color_noise > 0:
+        noise = (_gaussian(rng, img.shape[:2]) * light.color_noise).astype(np.int16)
+        img = np.clip(img.astype(np.int16) + noise[..., None], 0, 255).astype(np.uint8)
+    luma = col[..., 0] * 0.3 + col[..., 1] * 0.59 + col[..., 2] * 0.11
+    depth = sensor_depth(z_true, luma * light.exposure, spec, params, rng)
+    return RenderOutput(np.ascontiguousarray(img), depth, z_true.astype(np.float32), inst, spec)

@@ -1,0 +1,392 @@
+"""Write a synthetic dataset: an Ultralytics pose dataset plus raw ground truth.
+
+Layout (all paths relative; see docs/data.md)::
+
+    OUT/
+      data.yaml                       path: ., train/val/test: images/<split>, channels: 4,
+                                      kpt_shape: [1, 3], flip_idx: [0], names
+      images/<split>/<name>.png       RGBA PNG = R, G, B, encoded depth (pickpoint.rgbd)
+      labels/<split>/<name>.txt       class cx cy w h px py v
+      raw/rig.yaml                    camera rig (identity: depth registered to colour)
+      raw/<frame>_color.png           8-bit RGB
+      raw/<frame>_depth.png           16-bit depth, millimetres, 0 = no reading
+      raw/<frame>_instances.png       16-bit instance ids (index into the JSON's "instances")
+      raw/<frame>.json                ground truth: 3D picking points, visibility, fruit boxes,
+                                      fruit masks (COCO RLE), reasons for unlabelled bunches
+      annotations/<split>.json        COCO keypoints (--coco)
+      labelme/<split>/<frame>.json    LabelMe (--labelme), pointing at raw/<frame>_color.png
+      contact_sheet.png               a few frames with labels drawn (--contact-sheet)
+      synth.yaml                      generator parameters, seed and counts
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from pickpoint.data.augment import Sample, augment_x5, augment_x7
+from pickpoint.data.formats.common import ImageAnn, ObjectAnn
+from pickpoint.data.split import SPLITS, split_sources
+from pickpoint.data.synth import CLASS_NAMES, SceneGenerator, SynthFrame, SynthParams, rle_encode
+from pickpoint.data.synth.scene import KIND_NAMES
+from pickpoint.errors import ConfigError, FileFormatError
+
+KPT_NAMES = ("p1",)  # the picking point (seed 000 Fig. 3)
+
+
+class Progress:
+    """Minimal progress bar on stderr (no dependency): count, rate and ETA."""
+
+    def __init__(
+        self, total: int, label: str = "", stream: Any = None, enabled: bool = True
+    ) -> None:
+        self.total, self.label, self.n = total, label, 0
+        self.stream = stream or sys.stderr
+        self.enabled = enabled
+        self.t0 = time.perf_counter()
+        self._last = -1.0
+        self.tty = getattr(self.stream, "isatty", lambda: False)()
+
+    def update(self, k: int = 1) -> None:
+        self.n += k
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if self.n < self.total and now - self._last < (0.2 if self.tty else 5.0):
+            return
+        self._last = now
+        el = now - self.t0
+        rate = self.n / el if el > 0 else 0.0
+        eta = (self.total - self.n) / rate if rate > 0 else 0.0
+        w = 30
+        fill = int(w * self.n / max(self.total, 1))
+        msg = (
+            f"{self.label} {self.n}/{self.total} [{'#' * fill}{'.' * (w - fill)}] "
+            f"{rate:.1f} it/s ETA {eta:.0f}s"
+        )
+        self.stream.write(("\r" + msg) if self.tty else msg + "\n")
+        if self.tty and self.n >= self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _r(v: float, nd: int = 6) -> float:
+    return float(round(float(v), nd))
+
+
+def frame_annotation(frame: SynthFrame, occluded_visibility: int = 0) -> ImageAnn:
+    """YOLO-pose annotation of the labelled bunches of ``frame``.
+
+    Pickable bunches carry their picking point with v = 2. Non-pickable ones get v = 0 (seed 000
+    §2.1.3: only the bunch is labelled) unless ``occluded_visibility = 1``, which writes the
+    hidden picking point with v = 1 (the seed 001 §2.2 ``pi_NO`` convention).
+    """
+    h, w = frame.color.shape[:2]
+    objs = []
+    for b in frame.labels.labelled:
+        x, y = b.pick_uv[0] + 0.5, b.pick_uv[1] + 0.5
+        if b.visibility == 2:
+            kp = [[x, y, 2.0]]
+        elif occluded_visibility == 1 and b.visibility == 1:
+            x0, y0, x1, y1 = b.box_xyxy
+            inside = x0 <= x <= x1 and y0 <= y <= y1
+            kp = [[x, y, 1.0]] if inside else [[0.0, 0.0, 0.0]]
+        else:
+            kp = [[0.0, 0.0, 0.0]]
+        objs.append(ObjectAnn(b.cls, b.box_xyxy, np.array(kp)))
+    return ImageAnn(f"{frame.frame_id}.png", w, h, objs)
+
+
+def ground_truth(frame: SynthFrame, split: str, seed: int, index: int) -> dict[str, Any]:
+    """The per-frame ground-truth JSON document (floats rounded to 1e-6 for stable bytes)."""
+    fid = frame.frame_id
+    inst = frame.instances
+    lut = frame.scene.lookup_tables()
+    bunches = []
+    for b in frame.labels.bunches:
+        bunches.append(
+            {
+                "bunch": b.bunch,
+                "row": b.row,
+                "labelled": b.labelled,
+                "reason": b.reason,
+                "class": b.cls,
+                "class_name": CLASS_NAMES[b.cls],
+                "box_xyxy": None if b.box_xyxy is None else [_r(v, 3) for v in b.box_xyxy],
+                "pick_point_xyz_m": [_r(v) for v in b.pick_xyz_m],
+                "pick_point_uv": [_r(v) for v in b.pick_uv],
+                "pick_point_label_xy": [_r(b.pick_uv[0] + 0.5), _r(b.pick_uv[1] + 0.5)],
+                "visibility": b.visibility,
+                "visible_px": b.visible_px,
+                "visible_fraction": _r(b.visible_fraction, 4),
+                "covered_by_construction": b.covered_by_construction,
+                "fruit_instances": b.fruit_ids,
+            }
+        )
+    fruits = []
+    for f in frame.labels.fruits:
+        entry: dict[str, Any] = {
+            "instance": f.inst,
+            "bunch": f.bunch,
+            "index": f.index,
+            "ripeness": f.ripeness,
+            "center_xyz_m": [_r(v) for v in f.center_xyz_m],
+            "radius_m": _r(f.radius_m),
+            "box_xyxy": None if f.box_xyxy is None else [_r(v, 3) for v in f.box_xyxy],
+            "visible_px": f.visible_px,
+            "visible_fraction": _r(f.visible_fraction, 4),
+        }
+        if f.box_xyxy is not None and f.visible_px > 0:
+            entry["mask_rle"] = rle_encode(inst == f.inst)
+        fruits.append(entry)
+    light = frame.scene.lighting
+    return {
+        "frame_id": fid,
+        "seed": seed,
+        "index": index,
+        "split": split,
+        "width": int(inst.shape[1]),
+        "height": int(inst.shape[0]),
+        "color": f"{fid}_color.png",
+        "depth": f"{fid}_depth.png",
+        "instances_png": f"{fid}_instances.png",
+        "rig": "rig.yaml",
+        "depth_unit": "mm",
+        "conventions": {
+            "xyz": "camera optical frame, metres (x right, y down, z forward)",
+            "uv": "pixel centres at integers (pickpoint.rgbd.project)",
+            "box_xyxy/label_xy": "corner-origin pixels, x = u + 0.5",
+            "mask_rle": "COCO uncompressed RLE, column-major",
+        },
+        "classes": list(CLASS_NAMES),
+        "row_depths_m": [_r(v) for v in frame.scene.row_depths_m],
+        "bunches": bunches,
+        "fruits": fruits,
+        "instances": {
+            "kind": [KIND_NAMES[k] for k in lut["kind"].tolist()],
+            "row": lut["row"].tolist(),
+            "bunch": lut["bunch"].tolist(),
+            "fruit": lut["fruit"].tolist(),
+        },
+        "lighting": {
+            "sun_dir": [_r(v) for v in light.sun_dir],
+            "sun": _r(light.sun),
+            "ambient": _r(light.ambient),
+            "exposure": _r(light.exposure),
+            "wb_gains": [_r(v) for v in light.wb_gains],
+            "motion_blur_px": light.blur_px,
+        },
+    }
+
+
+def _imwrite(path: Path, img: np.ndarray) -> None:
+    if not cv2.imwrite(str(path), img):
+        raise FileFormatError(f"{path}: OpenCV could not write the image")
+
+
+def depth_preview(depth_mm: np.ndarray, near_mm: float = 300, far_mm: float = 1000) -> np.ndarray:
+    """Colour-mapped depth (RGB uint8) for viewing; black = no reading."""
+    d = depth_mm.astype(np.float32)
+    code = np.clip((d - near_mm) / (far_mm - near_mm) * 255, 0, 255).astype(np.uint8)
+    img = cv2.applyColorMap(255 - code, cv2.COLORMAP_TURBO)[..., ::-1].copy()
+    img[(depth_mm == 0) | (d > far_mm * 1.6)] = 0
+    return img
+
+
+def draw_labels(frame: SynthFrame) -> np.ndarray:
+    """Colour image with labels: pickable blue, non-pickable aqua (as seed 000 Fig. 7),
+    picking points as red crosses, unlabelled visible bunches as thin grey boxes."""
+    img = frame.color.copy()
+    for b in frame.labels.bunches:
+        if b.box_xyxy is None or b.visible_px == 0:
+            continue
+        x0, y0, x1, y1 = (int(round(v)) for v in b.box_xyxy)
+        if not b.labelled:
+            cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), (150, 150, 150), 1)
+            continue
+        colour = (30, 90, 255) if b.cls == 0 else (0, 230, 230)
+        cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), colour, 2)
+        u, v = (int(round(c)) for c in b.pick_uv)
+        if b.visibility == 2:
+            cv2.drawMarker(img, (u, v), (255, 0, 0), cv2.MARKER_CROSS, 14, 2)
+        else:
+            cv2.drawMarker(img, (u, v), (255, 255, 255), cv2.MARKER_TILTED_CROSS, 8, 1)
+    return img
+
+
+def contact_sheet(frames: Sequence[SynthFrame], tile_w: int = 320, cols: int = 2) -> np.ndarray:
+    """Grid of (labelled colour | depth) pairs, RGB uint8."""
+    tiles = []
+    for f in frames:
+        h, w = f.color.shape[:2]
+        th = int(round(tile_w * h / w))
+        a = cv2.resize(draw_labels(f), (tile_w, th), interpolation=cv2.INTER_AREA)
+        b = cv2.resize(depth_preview(f.depth_mm), (tile_w, th), interpolation=cv2.INTER_NEAREST)
+        pair = np.concatenate([a, b], axis=1)
+        cv2.putText(pair, f.frame_id, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)
+        tiles.append(pair)
+    if not tiles:
+        raise ConfigError("contact_sheet: no frames")
+    while len(tiles) % cols:
+        tiles.append(np.zeros_like(tiles[0]))
+    rows = [np.concatenate(tiles[i : i + cols], axis=1) for i in range(0, len(tiles), cols)]
+    sep = np.full((rows[0].shape[0], 0, 3), 0, np.uint8)  # noqa: F841 - kept simple
+    return np.concatenate(rows, axis=0)
+
+
+@dataclass
+class DatasetStats:
+    frames: int = 0
+    images: int = 0
+    per_split: dict[str, int] = field(default_factory=lambda: dict.fromkeys(SPLITS, 0))
+    pickable: int = 0
+    non_pickable: int = 0
+    unlabelled_bunches: int = 0
+    fruits_visible: int = 0
+    ripeness: dict[str, int] = field(default_factory=dict)
+    seconds: float = 0.0
+
+    @property
+    def bunches_per_frame(self) -> float:
+        return (self.pickable + self.non_pickable) / max(self.frames, 1)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "frames": self.frames,
+            "images": self.images,
+            "per_split": self.per_split,
+            "pickable": self.pickable,
+            "non_pickable": self.non_pickable,
+            "unlabelled_bunches": self.unlabelled_bunches,
+            "labelled_bunches_per_frame": round(self.bunches_per_frame, 3),
+            "fruits_visible": self.fruits_visible,
+            "ripeness": dict(sorted(self.ripeness.items())),
+        }
+
+
+def write_dataset(
+    out: str | Path,
+    n: int,
+    seed: int = 0,
+    params: SynthParams | None = None,
+    ratios: Sequence[float] = (8, 1, 1),
+    coco: bool = False,
+    labelme: bool = False,
+    sheet: bool = False,
+    augment: str = "none",
+    occluded_visibility: int = 0,
+    progress: bool = True,
+    sheet_frames: int = 6,
+) -> DatasetStats:
+    """Generate ``n`` frames into ``out`` (see the module docstring for the layout)."""
+    import yaml
+
+    from pickpoint.data.formats import coco as coco_fmt
+    from pickpoint.data.formats import labelme as labelme_fmt
+    from pickpoint.data.formats.yolo_pose import write_data_yaml, write_labels
+    from pickpoint.rgbd import CameraRig, RGBDFrame, fuse_rgbd, write_rgbd_png
+
+    if n < 1:
+        raise ConfigError(f"synth: --n must be >= 1, got {n}")
+    if augment not in ("none", "x5", "x7"):
+        raise ConfigError(f"synth: --augment must be none, x5 or x7, got {augment!r}")
+    if occluded_visibility not in (0, 1):
+        raise ConfigError(
+            f"synth: occluded keypoint visibility must be 0 or 1, got {occluded_visibility}"
+        )
+    params = params or SynthParams()
+    out = Path(out)
+    gen = SceneGenerator(params, seed)
+    ids = [gen.frame_id(i) for i in range(n)]
+    split_of = split_sources(ids, ratios, seed)
+    raw = out / "raw"
+    raw.mkdir(parents=True, exist_ok=True)
+    for s in SPLITS:
+        (out / "images" / s).mkdir(parents=True, exist_ok=True)
+        (out / "labels" / s).mkdir(parents=True, exist_ok=True)
+    rig = CameraRig.from_intrinsics(gen.intrinsics)
+    rig.save(raw / "rig.yaml")
+    stats = DatasetStats()
+    coco_images: dict[str, list[ImageAnn]] = {s: [] for s in SPLITS}
+    sheet_list: list[SynthFrame] = []
+    bar = Progress(n, "synth", enabled=progress)
+    t0 = time.perf_counter()
+    flip_idx = [0]
+    for i, fid in enumerate(ids):
+        frame = gen.frame(i)
+        split = split_of[fid]
+        ann = frame_annotation(frame, occluded_visibility)
+        # raw ground truth
+        _imwrite(raw / f"{fid}_color.png", frame.color[..., ::-1])
+        _imwrite(raw / f"{fid}_depth.png", frame.depth_mm)
+        _imwrite(raw / f"{fid}_instances.png", frame.instances.astype(np.uint16))
+        gt = ground_truth(frame, split, seed, i)
+        (raw / f"{fid}.json").write_text(json.dumps(gt, separators=(",", ":")), encoding="utf-8")
+        # training images (+ augmented copies, which stay in the source's split)
+        sample = Sample(frame.color, frame.depth_mm, ann)
+        rng_aug = np.random.default_rng([seed, i, 1])
+        if augment == "x5":
+            variants = augment_x5(sample, rng_aug, flip_idx)
+        elif augment == "x7":
+            variants = augment_x7(sample, rng_aug)
+        else:
+            variants = [("orig", sample)]
+        for suffix, s in variants:
+            name = fid if suffix == "orig" else f"{fid}_{suffix}"
+            a = ImageAnn(f"images/{split}/{name}.png", s.ann.width, s.ann.height, s.ann.objects)
+            fused = fuse_rgbd(RGBDFrame(s.color, s.depth, frame_id=name))
+            write_rgbd_png(out / "images" / split / f"{name}.png", fused)
+            write_labels(out / "labels" / split / f"{name}.txt", a)
+            coco_images[split].append(a)
+            stats.images += 1
+            stats.per_split[split] += 1
+        if labelme:
+            d = out / "labelme" / split
+            d.mkdir(parents=True, exist_ok=True)
+            lm = labelme_fmt.to_labelme(
+                ann, CLASS_NAMES, KPT_NAMES, image_path=f"../../raw/{fid}_color.png"
+            )
+            (d / f"{fid}.json").write_text(json.dumps(lm, indent=1), encoding="utf-8")
+        stats.frames += 1
+        for b in frame.labels.bunches:
+            if b.labelled:
+                stats.pickable += b.cls == 0
+                stats.non_pickable += b.cls == 1
+            elif b.visible_px > 0:
+                stats.unlabelled_bunches += 1
+        for f in frame.labels.fruits:
+            if f.visible_px > 0:
+                stats.fruits_visible += 1
+                stats.ripeness[f.ripeness] = stats.ripeness.get(f.ripeness, 0) + 1
+        if sheet and len(sheet_list) < sheet_frames:
+            sheet_list.append(frame)
+        bar.update()
+    write_data_yaml(out / "data.yaml", CLASS_NAMES, (1, 3), flip_idx, channels=4)
+    if coco:
+        (out / "annotations").mkdir(exist_ok=True)
+        for s in SPLITS:
+            doc = coco_fmt.to_coco(coco_images[s], CLASS_NAMES, KPT_NAMES)
+            (out / "annotations" / f"{s}.json").write_text(json.dumps(doc), encoding="utf-8")
+    if sheet and sheet_list:
+        _imwrite(out / "contact_sheet.png", contact_sheet(sheet_list)[..., ::-1])
+    stats.seconds = time.perf_counter() - t0
+    meta = {
+        "generator": "pickpoint.data.synth",
+        "seed": seed,
+        "n": n,
+        "split": list(ratios),
+        "augment": augment,
+        "occluded_keypoint_visibility": occluded_visibility,
+        "params": params.to_dict(),
+        "stats": stats.to_dict(),
+    }
+    (out / "synth.yaml").write_text(yaml.safe_dump(meta, sort_keys=False), encoding="utf-8")
+    return stats
