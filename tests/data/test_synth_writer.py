@@ -1,0 +1,157 @@
+"""``pickpoint synth``: dataset layout, label/ground-truth agreement, determinism (issue 3 §2)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pickpoint.cli import main
+from pickpoint.data.check import check_dataset
+from pickpoint.data.formats import coco, labelme, yolo_pose
+from pickpoint.rgbd import Intrinsics, encode_depth, project, read_depth, read_rgbd_png
+
+ARGS = ["--n", "4", "--seed", "0", "--size", "320x240", "--quiet"]
+
+
+def _hash_tree(root: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("synth") / "ds"
+    rc = main(["synth", "--out", str(out), *ARGS, "--coco", "--labelme", "--contact-sheet"])
+    assert rc == 0
+    return out
+
+
+def test_layout_and_data_yaml(dataset: Path) -> None:
+    data = yaml.safe_load((dataset / "data.yaml").read_text())
+    assert data["path"] == "." and data["channels"] == 4
+    assert data["kpt_shape"] == [1, 3] and data["flip_idx"] == [0]
+    assert data["names"] == {0: "pickable", 1: "non-pickable"}
+    assert {data[s] for s in ("train", "val", "test")} == {
+        "images/train",
+        "images/val",
+        "images/test",
+    }
+    assert "/tmp" not in (dataset / "data.yaml").read_text()
+    pngs = sorted((dataset / "images").rglob("*.png"))
+    assert len(pngs) == 4
+    for p in ["raw/rig.yaml", "contact_sheet.png", "annotations/train.json", "synth.yaml"]:
+        assert (dataset / p).is_file(), p
+    assert check_dataset(dataset) == []
+
+
+def test_labels_agree_with_ground_truth_and_images(dataset: Path) -> None:
+    intr = None
+    n_pick = 0
+    for png in sorted((dataset / "images").rglob("*.png")):
+        fid = png.stem
+        gt = json.loads((dataset / "raw" / f"{fid}.json").read_text())
+        w, h = gt["width"], gt["height"]
+        if intr is None:
+            rig = yaml.safe_load((dataset / "raw" / "rig.yaml").read_text())
+            intr = Intrinsics.from_dict(rig["color"])
+        lab = (dataset / "labels" / png.parent.name / f"{fid}.txt").read_text().splitlines()
+        labelled = [b for b in gt["bunches"] if b["labelled"]]
+        assert len(lab) == len(labelled)
+        for line, b in zip(lab, labelled, strict=True):
+            vals = [float(v) for v in line.split()]
+            assert int(vals[0]) == b["class"]
+            if b["class"] == 0:
+                # the projected 3D picking point equals its 2D label (corner-origin: +0.5)
+                uv = project(np.array([b["pick_point_xyz_m"]]), intr)[0]
+                assert vals[7] == 2
+                assert abs(vals[5] * w - (uv[0] + 0.5)) < 1e-3
+                assert abs(vals[6] * h - (uv[1] + 0.5)) < 1e-3
+                n_pick += 1
+            else:
+                assert vals[5:] == [0, 0, 0]
+        # the 4th channel is the encoded raw depth
+        rgbd = read_rgbd_png(png)
+        depth = read_depth(dataset / "raw" / f"{fid}_depth.png")
+        np.testing.assert_array_equal(rgbd[..., 3], encode_depth(depth))
+        assert rgbd.shape == (h, w, 4)
+    assert n_pick >= 1
+
+
+def test_coco_and_labelme_match_yolo(dataset: Path) -> None:
+    images, names, kpts = coco.load_coco(dataset / "annotations" / "train.json")
+    assert names == ["pickable", "non-pickable"] and kpts == ["p1"]
+    for im in images:
+        txt = dataset / "labels" / "train" / (Path(im.file_name).stem + ".txt")
+        assert yolo_pose.format_labels(im) == txt.read_text()
+        lm = labelme.load_labelme(
+            dataset / "labelme" / "train" / (Path(im.file_name).stem + ".json"), names, kpts
+        )
+        assert yolo_pose.format_labels(lm) == txt.read_text()
+
+
+def test_determinism_same_seed_same_bytes(tmp_path: Path, dataset: Path) -> None:
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["synth", "--out", str(a), *ARGS]) == 0
+    assert main(["synth", "--out", str(b), *ARGS]) == 0
+    ha, hb = _hash_tree(a), _hash_tree(b)
+    assert ha == hb and len(ha) > 20
+    ref = {k: v for k, v in _hash_tree(dataset).items() if k in ha}
+    assert ref == ha  # the extras (--coco etc.) do not change the common files
+    c = tmp_path / "c"
+    assert main(["synth", "--out", str(c), *ARGS[:2], "--seed", "1", *ARGS[4:]]) == 0
+    assert _hash_tree(c) != ha
+
+
+def test_augmented_copies_stay_in_their_source_split(tmp_path: Path) -> None:
+    out = tmp_path / "aug"
+    assert (
+        main(
+            [
+                "synth",
+                "--out",
+                str(out),
+                "--n",
+                "3",
+                "--size",
+                "160x120",
+                "--augment",
+                "x5",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    pngs = sorted((out / "images").rglob("*.png"))
+    assert len(pngs) == 15
+    split_of = {}
+    for p in pngs:
+        src = "_".join(p.stem.split("_")[:3])
+        split_of.setdefault(src, set()).add(p.parent.name)
+    assert all(len(s) == 1 for s in split_of.values()) and len(split_of) == 3
+    assert check_dataset(out) == []
+
+
+def test_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["synth", "--out", str(tmp_path / "x"), "--n", "0", "--quiet"]) == 2
+    assert "--n must be >= 1" in capsys.readouterr().err
+    assert (
+        main(["synth", "--out", str(tmp_path / "x"), "--n", "1", "--split", "8:1", "--quiet"]) == 2
+    )
+    assert "split ratios" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["synth", "--out", str(tmp_path / "x"), "--size", "640by480"])
+    bad = tmp_path / "p.yaml"
+    bad.write_text("fruit_radius: 3\n")
+    assert (
+        main(["synth", "--out", str(tmp_path / "x"), "--n", "1", "--params", str(bad), "--quiet"])
+        == 2
+    )
+    assert "unknown field" in capsys.readouterr().err
