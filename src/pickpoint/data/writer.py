@@ -203,7 +203,8 @@ def depth_preview(depth_mm: np.ndarray, near_mm: float = 300, far_mm: float = 10
 
 def draw_labels(frame: SynthFrame) -> np.ndarray:
     """Colour image with labels: pickable blue, non-pickable aqua (as seed 000 Fig. 7),
-    picking points as red crosses, unlabelled visible bunches as thin grey boxes."""
+    picking points as magenta crosses (hidden ones as small white x), unlabelled visible
+    bunches as thin grey boxes."""
     img = frame.color.copy()
     for b in frame.labels.bunches:
         if b.box_xyxy is None or b.visible_px == 0:
@@ -216,7 +217,7 @@ def draw_labels(frame: SynthFrame) -> np.ndarray:
         cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), colour, 2)
         u, v = (int(round(c)) for c in b.pick_uv)
         if b.visibility == 2:
-            cv2.drawMarker(img, (u, v), (255, 0, 0), cv2.MARKER_CROSS, 14, 2)
+            cv2.drawMarker(img, (u, v), (255, 0, 255), cv2.MARKER_CROSS, 18, 2)
         else:
             cv2.drawMarker(img, (u, v), (255, 255, 255), cv2.MARKER_TILTED_CROSS, 8, 1)
     return img

@@ -125,17 +125,19 @@ def _rasterize_batched(buf: _Buffers, boxes: tuple[np.ndarray, ...], kernel, par
         bh, bw = int(key // 100000), int(key % 100000)
         xs = x0[ks, None] + np.arange(bw)
         ys = y0[ks, None] + np.arange(bh)
-        dx = ((xs - buf.scene.cx) / buf.scene.fx).astype(np.float32)[:, None, :]
-        dy = ((ys - buf.scene.cy) / buf.scene.fy).astype(np.float32)[:, :, None]
+        dx = ((xs - buf.scene.cx) * (1.0 / buf.scene.fx)).astype(np.float32)[:, None, :]
+        dy = ((ys - buf.scene.cy) * (1.0 / buf.scene.fy)).astype(np.float32)[:, :, None]
         p = {k: v[ks].reshape(-1, 1, 1) for k, v in params.items()}
         z, attrs = kernel(dx, dy, p)
-        mask = np.isfinite(z)
-        mask &= (xs < x1[ks, None])[:, None, :]
-        mask &= (ys < y1[ks, None])[:, :, None]
-        flat = np.flatnonzero(mask)
+        flat = np.flatnonzero(np.isfinite(z))
         if flat.size == 0:
             continue
-        idx = (ys[:, :, None] * buf.w + xs[:, None, :]).reshape(-1)[flat]
+        k, i, j = _split(flat, z.shape)
+        px = x0[ks][k] + j
+        py = y0[ks][k] + i
+        keep = (px < x1[ks][k]) & (py < y1[ks][k])  # drop the padding
+        flat, px, py = flat[keep], px[keep], py[keep]
+        idx = py * buf.w + px
         zf = z.reshape(-1)[flat]
         np.minimum.at(bz, idx, zf)
         win = zf == bz[idx]
@@ -193,42 +195,50 @@ def _capsule_kernel(dx, dy, p):  # noqa: ANN001, ANN202
     h = qb * qb - qa * qc
     t_body = (-qb - np.sqrt(np.maximum(h, 0))) / np.maximum(qa, 1e-12)
     y = baoa + t_body * bard
-    body = (h > 0) & (y > 0) & (y < baba)
-    use_b = y >= baba
-    ccx = np.where(use_b, bx_, ax)
-    ccy = np.where(use_b, by_, ay)
-    ccz = np.where(use_b, bz_, az)
-    bb = dx * ccx + dy * ccy + ccz
-    cc = ccx * ccx + ccy * ccy + ccz * ccz - r * r
-    hc = bb * bb - dd * cc
-    t_cap = (bb - np.sqrt(np.maximum(hc, 0))) / dd
-    t = np.where(body, t_body, t_cap)
-    z = np.where(body | (hc > 0), t, np.inf).astype(np.float32)
+    hit = h > 0
+    body = hit & (y > 0) & (y < baba)
+    z = np.where(body, t_body, np.inf).astype(np.float32)
+    # hemispherical caps: only where the infinite cylinder is hit outside the slab (a sphere of
+    # the same radius lies inside the cylinder, so elsewhere the caps cannot be hit either)
+    cand = np.flatnonzero(hit & ~body)
+    if cand.size:
+        kc, ic, jc = _split(cand, z.shape)
+        use_b = y.reshape(-1)[cand] >= baba.reshape(-1)[kc]
+        ccx = np.where(use_b, bx_.reshape(-1)[kc], ax.reshape(-1)[kc])
+        ccy = np.where(use_b, by_.reshape(-1)[kc], ay.reshape(-1)[kc])
+        ccz = np.where(use_b, bz_.reshape(-1)[kc], az.reshape(-1)[kc])
+        dxc, dyc = dx[kc, 0, jc], dy[kc, ic, 0]
+        bb = dxc * ccx + dyc * ccy + ccz
+        ddc = dxc * dxc + dyc * dyc + 1.0
+        cc = ccx * ccx + ccy * ccy + ccz * ccz - r.reshape(-1)[kc] ** 2
+        hc = bb * bb - ddc * cc
+        capped = hc > 0
+        z.reshape(-1)[cand[capped]] = ((bb - np.sqrt(np.maximum(hc, 0))) / ddc)[capped]
 
     def attrs(sel):  # noqa: ANN001, ANN202
         k, i, j = _split(sel, z.shape)
-        g = {
-            n: v.reshape(-1)[k]
-            for n, v in (
-                ("ax", ax),
-                ("ay", ay),
-                ("az", az),
-                ("bax", bax),
-                ("bay", bay),
-                ("baz", baz),
-                ("baba", baba),
-                ("r", r),
-            )
-        }
-        ts, bs = t.reshape(-1)[sel], body.reshape(-1)[sel]
-        kk = np.clip(y.reshape(-1)[sel] / g["baba"], 0.0, 1.0)
-        inv_r = 1.0 / g["r"]
-        nx = ts * dx[k, 0, j] - np.where(bs, g["ax"] + kk * g["bax"], ccx.reshape(-1)[sel])
-        ny = ts * dy[k, i, 0] - np.where(bs, g["ay"] + kk * g["bay"], ccy.reshape(-1)[sel])
-        nz = ts - np.where(bs, g["az"] + kk * g["baz"], ccz.reshape(-1)[sel])
-        return nx * inv_r, ny * inv_r, nz * inv_r, None
+        ts = z.reshape(-1)[sel]
+        px, py = ts * dx[k, 0, j], ts * dy[k, i, 0]
+        gax, gay, gaz = ax.reshape(-1)[k], ay.reshape(-1)[k], az.reshape(-1)[k]
+        gbx, gby, gbz = bax.reshape(-1)[k], bay.reshape(-1)[k], baz.reshape(-1)[k]
+        # nearest point of the segment (body: on the axis, cap: its end), then (p - it) / r
+        kk = ((px - gax) * gbx + (py - gay) * gby + (ts - gaz) * gbz) / baba.reshape(-1)[k]
+        kk = np.clip(kk, 0.0, 1.0)
+        inv_r = 1.0 / r.reshape(-1)[k]
+        nx = (px - gax - kk * gbx) * inv_r
+        ny = (py - gay - kk * gby) * inv_r
+        nz = (ts - gaz - kk * gbz) * inv_r
+        return nx, ny, nz, None
 
     return z, attrs
+
+
+def _outline(s: np.ndarray, phase: np.ndarray, serr: np.ndarray) -> np.ndarray:
+    """Leaflet half-width (fraction of W) at s: ovate, widest at ~35 %, serrated margin."""
+    sc = np.clip(s, 0.0, 1.0)
+    om = 1.0 - sc
+    saw = np.abs((sc * 7.0 + phase) % 1.0 - 0.5)
+    return (4.1 * sc * om * (om + 0.25)) * (1.0 - serr + 2.0 * serr * saw)
 
 
 def _leaflet_kernel(dx, dy, p):  # noqa: ANN001, ANN202
@@ -242,15 +252,17 @@ def _leaflet_kernel(dx, dy, p):  # noqa: ANN001, ANN202
     # s = ((t*d - o) . u) / L, computed separably: the (K,1,BW) and (K,BH,1) parts first
     s = (t * ((dx * (ux / L) + uz / L) + dy * (uy / L))) - (ox * ux + oy * uy + oz * uz) / L
     v = (t * ((dx * (vx / W) + vz / W) + dy * (vy / W))) - (ox * vx + oy * vy + oz * vz) / W
-    sc = np.clip(s, 0.0, 1.0)
-    # ovate outline, widest at ~35 % of the length, pointed tip, serrated margin (triangle wave)
-    om = 1.0 - sc
-    saw = np.abs((sc * 7.0 + p["phase"]) % 1.0 - 0.5)
-    outline = (4.1 * sc * om * (om + 0.25)) * (1.0 - p["serr"] + 2.0 * p["serr"] * saw)
-    av = np.abs(v)
-    inside = (s >= p["s0"]) & (s < p["s1"]) & (av <= outline) & (t > 0.02)
-    vw, sl = v * W, s * L
-    z = np.where(inside, t + (curl * vw * vw + droop * sl * sl) * nz0, np.inf).astype(np.float32)
+    # cheap rejection first (90 % of the box is outside the blade), outline only on the rest
+    z = np.full(t.shape, np.inf, dtype=np.float32)
+    cand = np.flatnonzero((s >= p["s0"]) & (s < p["s1"]) & (np.abs(v) <= 1.1) & (t > 0.02))
+    if cand.size:
+        kc = cand // (t.shape[1] * t.shape[2])
+        sv, vv, tv = s.reshape(-1)[cand], v.reshape(-1)[cand], t.reshape(-1)[cand]
+        ok = np.abs(vv) <= _outline(sv, p["phase"].reshape(-1)[kc], p["serr"].reshape(-1)[kc])
+        cand, kc, sv, vv, tv = cand[ok], kc[ok], sv[ok], vv[ok], tv[ok]
+        vw, sl = vv * W.reshape(-1)[kc], sv * L.reshape(-1)[kc]
+        bend = curl.reshape(-1)[kc] * vw * vw + droop.reshape(-1)[kc] * sl * sl
+        z.reshape(-1)[cand] = tv + bend * nz0.reshape(-1)[kc]
 
     def attrs(sel):  # noqa: ANN001, ANN202
         k, i, j = _split(sel, z.shape)
@@ -258,7 +270,8 @@ def _leaflet_kernel(dx, dy, p):  # noqa: ANN001, ANN202
         def g(a):  # noqa: ANN001, ANN202
             return a.reshape(-1)[k]
 
-        vs, ss, ols = v.reshape(-1)[sel], s.reshape(-1)[sel], outline.reshape(-1)[sel]
+        vs, ss = v.reshape(-1)[sel], s.reshape(-1)[sel]
+        ols = _outline(ss, g(p["phase"]), g(p["serr"]))
         dxs, dys = dx[k, 0, j], dy[k, i, 0]
         gv, gu = 2 * g(curl) * vs * g(W), 2 * g(droop) * ss * g(L)
         nx = g(nx0) - gv * g(vx) - gu * g(ux)
@@ -493,8 +506,7 @@ def render(scene: Scene, params: SynthParams, rng: np.random.Generator) -> Rende
     lam = np.maximum(nx * sd[0] + ny * sd[1] + nz * sd[2], 0.0)
     fill = np.maximum(-nz, 0.0)
     shade = light.ambient * (0.75 - 0.35 * ny) + light.sun * lam + 0.25 * fill
-    albedo = np.take(lut["albedo"], inst, axis=0)
-    col = albedo * (shade * buf.tex)[..., None]
+    lit = shade * buf.tex
     # Blinn-Phong on glossy materials only (view direction ~ -z)
     spec_lut = lut["specular"]
     spec = np.zeros_like(shade)
@@ -505,19 +517,29 @@ def render(scene: Scene, params: SynthParams, rng: np.random.Generator) -> Rende
         ig = inst.reshape(-1)[gi]
         gx, gy, gz = nx.reshape(-1)[gi], ny.reshape(-1)[gi], nz.reshape(-1)[gi]
         nh = np.maximum(gx * hv[0] + gy * hv[1] + gz * hv[2], 0.0)
-        nf = np.maximum(-gz, 0.0)
         sh = np.take(lut["shininess"], ig)
-        spec.reshape(-1)[gi] = np.take(spec_lut, ig) * (light.sun * nh**sh + 0.35 * nf ** (sh * 2))
-    col += spec[..., None]
-    np.copyto(col, bg_col, where=bg[..., None])
+        nf = np.maximum(-gz, 0.0) ** sh
+        spec.reshape(-1)[gi] = np.take(spec_lut, ig) * (light.sun * nh**sh + 0.35 * nf * nf)
+    # planar colour pipeline (per channel (H, W) arrays are much faster than (H, W, 3) ones)
     gain = (light.exposure * light.wb_gains).astype(np.float32)
-    # display gamma 2.0 (sqrt) instead of 2.2: same look, a third of the cost
-    img = (np.sqrt(np.minimum(col * gain, 1.0)) * 255.0 + 0.5).astype(np.uint8)
+    bg_planes = cv2.split(bg_col)
+    planes, luma = [], np.zeros_like(shade)
+    for c, wl in enumerate((0.3, 0.59, 0.11)):
+        ch = np.take(lut["albedo"][:, c], inst)
+        ch *= lit
+        ch += spec
+        np.copyto(ch, bg_planes[c], where=bg)
+        luma += wl * ch
+        ch *= gain[c]
+        np.minimum(ch, 1.0, out=ch)
+        np.sqrt(ch, out=ch)
+        # display gamma 2.0 (sqrt) instead of 2.2: same look, a third of the cost
+        planes.append(cv2.convertScaleAbs(ch, alpha=255.0))
+    img = cv2.merge(planes)
     if light.blur_px > 1:
         img = cv2.filter2D(img, -1, _motion_kernel(light.blur_px, light.blur_angle_deg))
     if light.color_noise > 0:
         noise = (_gaussian(rng, img.shape[:2]) * light.color_noise).astype(np.int16)
-        img = np.clip(img.astype(np.int16) + noise[..., None], 0, 255).astype(np.uint8)
-    luma = col[..., 0] * 0.3 + col[..., 1] * 0.59 + col[..., 2] * 0.11
+        img = cv2.add(img, cv2.merge([noise, noise, noise]), dtype=cv2.CV_8U)
     depth = sensor_depth(z_true, luma * light.exposure, spec, params, rng)
     return RenderOutput(np.ascontiguousarray(img), depth, z_true.astype(np.float32), inst, spec)
