@@ -85,11 +85,6 @@ class _Buffers:
         np.copyto(self.tex[y0:y1, x0:x1], np.float32(1.0) if tex is None else tex, where=m)
 
 
-def _pad(v: np.ndarray) -> np.ndarray:
-    """Bucket sizes: multiples of 8 up to 64 px, then of 32 (bounded padding waste)."""
-    return np.where(v <= 64, (v + 7) // 8 * 8, (v + 31) // 32 * 32)
-
-
 def _boxes(buf: _Buffers, pts: np.ndarray, margin: np.ndarray) -> tuple[np.ndarray, ...]:
     """Pixel boxes of K primitives from their 3D extreme points ``(K, M, 3)`` and margins (K,)."""
     s = buf.scene
@@ -108,91 +103,88 @@ def _boxes(buf: _Buffers, pts: np.ndarray, margin: np.ndarray) -> tuple[np.ndarr
     return x0, x1, y0, y1, ok
 
 
-def _rasterize_batched(buf: _Buffers, boxes: tuple[np.ndarray, ...], kernel, params: dict) -> None:  # noqa: ANN001
-    """Run ``kernel`` on bucketed, padded bounding boxes and z-test the fragments into ``buf``.
+def _rasterize_ragged(buf: _Buffers, boxes: tuple[np.ndarray, ...], kernel, params: dict) -> None:  # noqa: ANN001
+    """Run ``kernel`` once on the pixels of all primitives' boxes and z-test into ``buf``.
 
-    ``kernel(dx, dy, p)`` gets ray slopes ``dx`` (K, 1, BW), ``dy`` (K, BH, 1) and the primitive
-    parameters ``p`` (each (K, 1, 1)); it returns the depth ``z`` (K, BH, BW) (``inf`` where the
-    ray misses) and ``attrs(sel)``, a function returning ``(nx, ny, nz, tex)`` for the flat
-    indices ``sel`` of the fragments that won the z-test (``tex`` may be None), so that normals
-    and textures are only computed for visible pixels.
+    The boxes are concatenated into flat (ragged) arrays: ``pid`` (N,) says which primitive a
+    candidate pixel belongs to, ``dx``, ``dy`` (N,) are its ray slopes. ``kernel(dx, dy, pid,
+    params)`` returns the depth ``z`` (N,) (``inf`` where the ray misses) and ``attrs(sel)``, a
+    function giving ``(nx, ny, nz, tex)`` for the candidates ``sel`` that won the z-test (``tex``
+    may be None), so that normals and textures are only computed for visible pixels. One call per
+    primitive type: no Python loop over primitives, no padding.
     """
     x0, x1, y0, y1, ok = boxes
-    keys = _pad(y1 - y0) * 100000 + _pad(x1 - x0)
+    ks = np.flatnonzero(ok)
+    if ks.size == 0:
+        return
+    # expand boxes into rows, rows into pixels (int32, no division)
+    bw = (x1[ks] - x0[ks]).astype(np.int32)
+    bh = (y1[ks] - y0[ks]).astype(np.int32)
+    r_k = np.repeat(np.arange(ks.size, dtype=np.int32), bh)
+    r_first = np.repeat(np.cumsum(bh, dtype=np.int32) - bh, bh)
+    r_y = y0[ks].astype(np.int32)[r_k] + np.arange(r_k.size, dtype=np.int32) - r_first
+    r_w = bw[r_k]
+    r_start = np.cumsum(r_w, dtype=np.int32) - r_w
+    n_pix = int(r_start[-1] + r_w[-1])
+    col = np.arange(n_pix, dtype=np.int32) - np.repeat(r_start, r_w)
+    px = np.repeat(x0[ks].astype(np.int32)[r_k], r_w) + col
+    py = np.repeat(r_y, r_w)
+    pid = np.repeat(ks.astype(np.int32)[r_k], r_w)
+    dx = np.take(buf.dx, px)
+    dy = np.take(buf.dy, py)
+    z, attrs = kernel(dx, dy, pid, params)
+    valid = np.flatnonzero(np.isfinite(z))
+    if valid.size == 0:
+        return
+    idx = py[valid].astype(np.int64) * buf.w + px[valid]
+    zf = z[valid]
     bz = buf.z.reshape(-1)
-    for key in np.unique(keys[ok]):
-        ks = np.nonzero(ok & (keys == key))[0]
-        bh, bw = int(key // 100000), int(key % 100000)
-        xs = x0[ks, None] + np.arange(bw)
-        ys = y0[ks, None] + np.arange(bh)
-        dx = ((xs - buf.scene.cx) * (1.0 / buf.scene.fx)).astype(np.float32)[:, None, :]
-        dy = ((ys - buf.scene.cy) * (1.0 / buf.scene.fy)).astype(np.float32)[:, :, None]
-        p = {k: v[ks].reshape(-1, 1, 1) for k, v in params.items()}
-        z, attrs = kernel(dx, dy, p)
-        flat = np.flatnonzero(np.isfinite(z))
-        if flat.size == 0:
-            continue
-        k, i, j = _split(flat, z.shape)
-        px = x0[ks][k] + j
-        py = y0[ks][k] + i
-        keep = (px < x1[ks][k]) & (py < y1[ks][k])  # drop the padding
-        flat, px, py = flat[keep], px[keep], py[keep]
-        idx = py * buf.w + px
-        zf = z.reshape(-1)[flat]
-        np.minimum.at(bz, idx, zf)
-        win = zf == bz[idx]
-        sel = flat[win]
-        iw = idx[win]
-        nx, ny, nz, tex = attrs(sel)
-        buf.inst.reshape(-1)[iw] = p["inst"].reshape(-1)[sel // (bh * bw)]
-        buf.n[0].reshape(-1)[iw] = nx
-        buf.n[1].reshape(-1)[iw] = ny
-        buf.n[2].reshape(-1)[iw] = nz
-        buf.tex.reshape(-1)[iw] = 1.0 if tex is None else tex
+    np.minimum.at(bz, idx, zf)
+    win = zf == bz[idx]
+    sel = valid[win]
+    iw = idx[win]
+    nx, ny, nz, tex = attrs(sel)
+    buf.inst.reshape(-1)[iw] = np.take(params["inst"], pid[sel])
+    buf.n[0].reshape(-1)[iw] = nx
+    buf.n[1].reshape(-1)[iw] = ny
+    buf.n[2].reshape(-1)[iw] = nz
+    buf.tex.reshape(-1)[iw] = 1.0 if tex is None else tex
 
 
-def _split(sel: np.ndarray, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    k, rem = np.divmod(sel, shape[1] * shape[2])
-    i, j = np.divmod(rem, shape[2])
-    return k, i, j
-
-
-def _sphere_kernel(dx, dy, p):  # noqa: ANN001, ANN202
-    cx, cy, cz, r = p["cx"], p["cy"], p["cz"], p["r"]
+def _sphere_kernel(dx, dy, pid, p):  # noqa: ANN001, ANN202
+    cx, cy, cz = np.take(p["cx"], pid), np.take(p["cy"], pid), np.take(p["cz"], pid)
     a = dx * dx + dy * dy + 1.0
     b = dx * cx + dy * cy + cz
-    c = cx * cx + cy * cy + cz * cz - r * r
-    disc = b * b - a * c
+    disc = b * b - a * np.take(p["cc"], pid)
     t = (b - np.sqrt(np.maximum(disc, 0))) / a
     z = np.where(disc > 0, t, np.inf).astype(np.float32)
 
     def attrs(sel):  # noqa: ANN001, ANN202
-        k, i, j = _split(sel, z.shape)
-        ts, dxs, dys = t.reshape(-1)[sel], dx[k, 0, j], dy[k, i, 0]
-        inv_r = 1.0 / r.reshape(-1)[k]
+        ps, ts = pid[sel], z[sel]
+        inv_r = 1.0 / np.take(p["r"], ps)
         return (
-            (ts * dxs - cx.reshape(-1)[k]) * inv_r,
-            (ts * dys - cy.reshape(-1)[k]) * inv_r,
-            (ts - cz.reshape(-1)[k]) * inv_r,
+            (ts * dx[sel] - cx[sel]) * inv_r,
+            (ts * dy[sel] - cy[sel]) * inv_r,
+            (ts - cz[sel]) * inv_r,
             None,
         )
 
     return z, attrs
 
 
-def _capsule_kernel(dx, dy, p):  # noqa: ANN001, ANN202
-    ax, ay, az, bx_, by_, bz_, r = (p[k] for k in ("ax", "ay", "az", "bx", "by", "bz", "r"))
-    bax, bay, baz = bx_ - ax, by_ - ay, bz_ - az
-    baba = bax * bax + bay * bay + baz * baz
-    baoa = -(bax * ax + bay * ay + baz * az)
-    oaoa = ax * ax + ay * ay + az * az
-    dd = (dx * dx + 1.0) + dy * dy
-    bard = (dx * bax + baz) + dy * bay
-    rdoa = (dx * -ax - az) + dy * -ay
+def _capsule_kernel(dx, dy, pid, p):  # noqa: ANN001, ANN202
+    def g(k):  # noqa: ANN001, ANN202
+        return np.take(p[k], pid)
+
+    bax, bay, baz = g("bax"), g("bay"), g("baz")
+    ax, ay, az = g("ax"), g("ay"), g("az")
+    baba, baoa = g("baba"), g("baoa")
+    dd = dx * dx + dy * dy + 1.0
+    bard = dx * bax + dy * bay + baz
+    rdoa = -(dx * ax + dy * ay + az)
     qa = baba * dd - bard * bard
     qb = baba * rdoa - baoa * bard
-    qc = baba * oaoa - baoa * baoa - r * r * baba
-    h = qb * qb - qa * qc
+    h = qb * qb - qa * g("qc")
     t_body = (-qb - np.sqrt(np.maximum(h, 0))) / np.maximum(qa, 1e-12)
     y = baoa + t_body * bard
     hit = h > 0
@@ -202,29 +194,26 @@ def _capsule_kernel(dx, dy, p):  # noqa: ANN001, ANN202
     # the same radius lies inside the cylinder, so elsewhere the caps cannot be hit either)
     cand = np.flatnonzero(hit & ~body)
     if cand.size:
-        kc, ic, jc = _split(cand, z.shape)
-        use_b = y.reshape(-1)[cand] >= baba.reshape(-1)[kc]
-        ccx = np.where(use_b, bx_.reshape(-1)[kc], ax.reshape(-1)[kc])
-        ccy = np.where(use_b, by_.reshape(-1)[kc], ay.reshape(-1)[kc])
-        ccz = np.where(use_b, bz_.reshape(-1)[kc], az.reshape(-1)[kc])
-        dxc, dyc = dx[kc, 0, jc], dy[kc, ic, 0]
-        bb = dxc * ccx + dyc * ccy + ccz
-        ddc = dxc * dxc + dyc * dyc + 1.0
-        cc = ccx * ccx + ccy * ccy + ccz * ccz - r.reshape(-1)[kc] ** 2
-        hc = bb * bb - ddc * cc
+        pc = pid[cand]
+        use_b = y[cand] >= baba[cand]
+        ccx = ax[cand] + np.where(use_b, bax[cand], 0.0)
+        ccy = ay[cand] + np.where(use_b, bay[cand], 0.0)
+        ccz = az[cand] + np.where(use_b, baz[cand], 0.0)
+        bb = dx[cand] * ccx + dy[cand] * ccy + ccz
+        cc = ccx * ccx + ccy * ccy + ccz * ccz - np.take(p["r2"], pc)
+        hc = bb * bb - dd[cand] * cc
         capped = hc > 0
-        z.reshape(-1)[cand[capped]] = ((bb - np.sqrt(np.maximum(hc, 0))) / ddc)[capped]
+        z[cand[capped]] = ((bb - np.sqrt(np.maximum(hc, 0))) / dd[cand])[capped]
 
     def attrs(sel):  # noqa: ANN001, ANN202
-        k, i, j = _split(sel, z.shape)
-        ts = z.reshape(-1)[sel]
-        px, py = ts * dx[k, 0, j], ts * dy[k, i, 0]
-        gax, gay, gaz = ax.reshape(-1)[k], ay.reshape(-1)[k], az.reshape(-1)[k]
-        gbx, gby, gbz = bax.reshape(-1)[k], bay.reshape(-1)[k], baz.reshape(-1)[k]
+        ts = z[sel]
+        px, py = ts * dx[sel], ts * dy[sel]
+        gax, gay, gaz = ax[sel], ay[sel], az[sel]
+        gbx, gby, gbz = bax[sel], bay[sel], baz[sel]
         # nearest point of the segment (body: on the axis, cap: its end), then (p - it) / r
-        kk = ((px - gax) * gbx + (py - gay) * gby + (ts - gaz) * gbz) / baba.reshape(-1)[k]
+        kk = ((px - gax) * gbx + (py - gay) * gby + (ts - gaz) * gbz) / baba[sel]
         kk = np.clip(kk, 0.0, 1.0)
-        inv_r = 1.0 / r.reshape(-1)[k]
+        inv_r = 1.0 / np.take(p["r"], pid[sel])
         nx = (px - gax - kk * gbx) * inv_r
         ny = (py - gay - kk * gby) * inv_r
         nz = (ts - gaz - kk * gbz) * inv_r
@@ -241,49 +230,42 @@ def _outline(s: np.ndarray, phase: np.ndarray, serr: np.ndarray) -> np.ndarray:
     return (4.1 * sc * om * (om + 0.25)) * (1.0 - serr + 2.0 * serr * saw)
 
 
-def _leaflet_kernel(dx, dy, p):  # noqa: ANN001, ANN202
-    ox, oy, oz = p["ox"], p["oy"], p["oz"]
-    ux, uy, uz, vx, vy, vz = (p[k] for k in ("ux", "uy", "uz", "vx", "vy", "vz"))
-    nx0, ny0, nz0 = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-    L, W, curl, droop = p["L"], p["W"], p["curl"], p["droop"]
-    nd = (dx * nx0 + nz0) + dy * ny0
+def _leaflet_kernel(dx, dy, pid, p):  # noqa: ANN001, ANN202
+    def g(k, idx=pid):  # noqa: ANN001, ANN202
+        return np.take(p[k], idx)
+
+    nd = dx * g("nx") + dy * g("ny") + g("nz")
     nd[np.abs(nd) < 1e-6] = 1e-6
-    t = (nx0 * ox + ny0 * oy + nz0 * oz) / nd
-    # s = ((t*d - o) . u) / L, computed separably: the (K,1,BW) and (K,BH,1) parts first
-    s = (t * ((dx * (ux / L) + uz / L) + dy * (uy / L))) - (ox * ux + oy * uy + oz * uz) / L
-    v = (t * ((dx * (vx / W) + vz / W) + dy * (vy / W))) - (ox * vx + oy * vy + oz * vz) / W
-    # cheap rejection first (90 % of the box is outside the blade), outline only on the rest
+    t = g("no") / nd
+    # s = ((t*d - o) . u) / L and v = ((t*d - o) . e_v) / W with per-leaflet constants
+    s = t * (dx * g("sux") + dy * g("suy") + g("suz")) - g("so")
+    v = t * (dx * g("svx") + dy * g("svy") + g("svz")) - g("sov")
+    # cheap rejection first (most of the box is outside the blade), outline only on the rest
     z = np.full(t.shape, np.inf, dtype=np.float32)
-    cand = np.flatnonzero((s >= p["s0"]) & (s < p["s1"]) & (np.abs(v) <= 1.1) & (t > 0.02))
+    cand = np.flatnonzero((s >= g("s0")) & (s < g("s1")) & (np.abs(v) <= 1.1) & (t > 0.02))
     if cand.size:
-        kc = cand // (t.shape[1] * t.shape[2])
-        sv, vv, tv = s.reshape(-1)[cand], v.reshape(-1)[cand], t.reshape(-1)[cand]
-        ok = np.abs(vv) <= _outline(sv, p["phase"].reshape(-1)[kc], p["serr"].reshape(-1)[kc])
-        cand, kc, sv, vv, tv = cand[ok], kc[ok], sv[ok], vv[ok], tv[ok]
-        vw, sl = vv * W.reshape(-1)[kc], sv * L.reshape(-1)[kc]
-        bend = curl.reshape(-1)[kc] * vw * vw + droop.reshape(-1)[kc] * sl * sl
-        z.reshape(-1)[cand] = tv + bend * nz0.reshape(-1)[kc]
+        pc = pid[cand]
+        sv, vv, tv = s[cand], v[cand], t[cand]
+        ok = np.abs(vv) <= _outline(sv, g("phase", pc), g("serr", pc))
+        cand, pc, sv, vv, tv = cand[ok], pc[ok], sv[ok], vv[ok], tv[ok]
+        bend = g("curlw2", pc) * vv * vv + g("droopl2", pc) * sv * sv
+        z[cand] = tv + bend * g("nz", pc)
 
     def attrs(sel):  # noqa: ANN001, ANN202
-        k, i, j = _split(sel, z.shape)
-
-        def g(a):  # noqa: ANN001, ANN202
-            return a.reshape(-1)[k]
-
-        vs, ss = v.reshape(-1)[sel], s.reshape(-1)[sel]
-        ols = _outline(ss, g(p["phase"]), g(p["serr"]))
-        dxs, dys = dx[k, 0, j], dy[k, i, 0]
-        gv, gu = 2 * g(curl) * vs * g(W), 2 * g(droop) * ss * g(L)
-        nx = g(nx0) - gv * g(vx) - gu * g(ux)
-        ny = g(ny0) - gv * g(vy) - gu * g(uy)
-        nz = g(nz0) - gv * g(vz) - gu * g(uz)
+        ps = pid[sel]
+        vs, ss = v[sel], s[sel]
+        ols = _outline(ss, g("phase", ps), g("serr", ps))
+        gv, gu = 2 * g("curlw", ps) * vs, 2 * g("droopl", ps) * ss
+        nx = g("nx", ps) - gv * g("vx", ps) - gu * g("ux", ps)
+        ny = g("ny", ps) - gv * g("vy", ps) - gu * g("uy", ps)
+        nz = g("nz", ps) - gv * g("vz", ps) - gu * g("uz", ps)
         inv = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
-        inv = np.where(nx * dxs + ny * dys + nz > 0, -inv, inv)  # two-sided: face the camera
+        inv = np.where(nx * dx[sel] + ny * dy[sel] + nz > 0, -inv, inv)  # two-sided
         # texture: pale midrib, lateral veins, darker margins, paler underside
         avs = np.abs(vs)
         mid = np.maximum(1.0 - avs * 12.0, 0.0)
         tex = 1.0 + 0.55 * mid * mid
-        veins = np.abs(((ss * 7.0 - avs * 1.6 + g(p["phase"])) % 1.0) - 0.5) < 0.06
+        veins = np.abs(((ss * 7.0 - avs * 1.6 + g("phase", ps)) % 1.0) - 0.5) < 0.06
         tex = tex + 0.25 * (veins & (avs < ols * 0.85))
         rim = avs / np.maximum(ols, 1e-3)
         rim *= rim
@@ -365,37 +347,38 @@ def rasterize(scene: Scene) -> _Buffers:
     if scene.spheres:
         c = np.array([s.center for s in scene.spheres], dtype=np.float64)
         r = np.array([s.radius for s in scene.spheres], dtype=np.float64)
-        prm = {"cx": c[:, 0], "cy": c[:, 1], "cz": c[:, 2], "r": r}
+        prm = {"cx": c[:, 0], "cy": c[:, 1], "cz": c[:, 2], "r": r, "cc": (c * c).sum(1) - r * r}
         prm = {k: v.astype(f32) for k, v in prm.items()}
-        prm["inst"] = np.array([s.inst for s in scene.spheres])
-        _rasterize_batched(buf, _boxes(buf, c[:, None, :], r), _sphere_kernel, prm)
+        prm["inst"] = np.array([s.inst for s in scene.spheres], dtype=np.int32)
+        _rasterize_ragged(buf, _boxes(buf, c[:, None, :], r), _sphere_kernel, prm)
     if scene.capsules:
         a = np.array([c.a for c in scene.capsules], dtype=np.float64)
         b = np.array([c.b for c in scene.capsules], dtype=np.float64)
         r = np.array([c.radius for c in scene.capsules], dtype=np.float64)
-        inst = np.array([c.inst for c in scene.capsules])
-        # split capsules whose projection is long (diagonal boxes waste pixels)
+        inst = np.array([c.inst for c in scene.capsules], dtype=np.int32)
+        # split capsules whose projection is long and diagonal (their boxes waste pixels):
+        # optimal piece count for a strip of length l and width w is about l*sqrt(|cos sin|)/w
         zz = np.maximum(np.minimum(a[:, 2], b[:, 2]), 0.05)
         plen = np.hypot(a[:, 0] - b[:, 0], a[:, 1] - b[:, 1]) * scene.fx / zz
-        pieces = np.clip(np.ceil(plen / 32.0), 1, 64).astype(np.int64)
+        ang = np.arctan2(a[:, 1] - b[:, 1], a[:, 0] - b[:, 0])
+        wpx = 2.0 * r * scene.fx / zz + 3.0
+        n_diag = plen * np.sqrt(np.abs(np.sin(2 * ang)) / 2) / wpx
+        pieces = np.clip(np.ceil(n_diag), 1, 64).astype(np.int64)
         rep = np.repeat(np.arange(len(r)), pieces)
         first = np.repeat(np.cumsum(pieces) - pieces, pieces)
         f0 = ((np.arange(rep.size) - first) / pieces[rep])[:, None]
         f1 = f0 + 1.0 / pieces[rep][:, None]
         a, b = a[rep] + f0 * (b[rep] - a[rep]), a[rep] + f1 * (b[rep] - a[rep])
         r, inst = r[rep], inst[rep]
-        prm = {
-            "ax": a[:, 0],
-            "ay": a[:, 1],
-            "az": a[:, 2],
-            "bx": b[:, 0],
-            "by": b[:, 1],
-            "bz": b[:, 2],
-            "r": r,
-        }
+        ba = b - a
+        baba = (ba * ba).sum(1)
+        baoa = -(ba * a).sum(1)
+        prm = {"ax": a[:, 0], "ay": a[:, 1], "az": a[:, 2], "bax": ba[:, 0], "bay": ba[:, 1],
+               "baz": ba[:, 2], "baba": baba, "baoa": baoa, "r": r, "r2": r * r,
+               "qc": baba * (a * a).sum(1) - baoa * baoa - r * r * baba}  # fmt: skip
         prm = {k: v.astype(f32) for k, v in prm.items()}
         prm["inst"] = inst
-        _rasterize_batched(buf, _boxes(buf, np.stack([a, b], axis=1), r), _capsule_kernel, prm)
+        _rasterize_ragged(buf, _boxes(buf, np.stack([a, b], axis=1), r), _capsule_kernel, prm)
     if scene.leaflets:
         lf = scene.leaflets
         o = np.array([x.origin for x in lf])
@@ -406,50 +389,36 @@ def rasterize(scene: Scene) -> _Buffers:
         W = np.array([x.half_width for x in lf])
         curl = np.array([x.curl for x in lf])
         droop = np.array([x.droop for x in lf])
-        hmax = np.abs(curl) * W * W + np.abs(droop) * L * L
-        # two pieces along the midrib (s in [0, 0.4] and [0.4, 1]): tighter boxes
-        nl = len(lf)
-        s0 = np.concatenate([np.zeros(nl), np.full(nl, 0.4)])
-        s1 = np.concatenate([np.full(nl, 0.4), np.ones(nl)])
-        half = np.concatenate([np.full(nl, 0.8), np.full(nl, 1.0)])  # max outline in the piece
-        o, eu, ev, n = (np.concatenate([x, x]) for x in (o, eu, ev, n))
-        L, W, curl, droop, hmax = (np.concatenate([x, x]) for x in (L, W, curl, droop, hmax))
+        # pieces along the midrib, each boxed with the widest outline it contains (tight boxes);
+        # the bend only shifts depth (s, v come from the flat plane), so it needs no margin
+        edges = np.array([0.0, 0.12, 0.3, 0.5, 0.7, 1.0])
+        ss = np.clip(np.linspace(edges[:-1], edges[1:], 33).T, 0, 1)
+        widest = (4.1 * ss * (1 - ss) * (1.25 - ss)).max(axis=1) + 0.01
+        npc, nl = len(edges) - 1, len(lf)
+        s0, s1 = np.repeat(edges[:-1], nl), np.repeat(edges[1:], nl)
+        serr = np.tile(np.array([x.serration for x in lf]), npc)
+        half = np.repeat(widest, nl) * (1.0 + serr)
+        o, eu, ev, n = (np.tile(x, (npc, 1)) for x in (o, eu, ev, n))
+        L, W, curl, droop = (np.tile(x, npc) for x in (L, W, curl, droop))
         corners = np.stack(
             [
-                o
-                + a_[:, None] * L[:, None] * eu
-                + b_ * (half * W)[:, None] * ev
-                + c_ * hmax[:, None] * n
+                o + a_[:, None] * L[:, None] * eu + b_ * (half * W)[:, None] * ev
                 for a_ in (s0, s1)
                 for b_ in (-1, 1)
-                for c_ in (-1, 1)
             ],
             axis=1,
         )
-        prm = {
-            "ox": o[:, 0],
-            "oy": o[:, 1],
-            "oz": o[:, 2],
-            "ux": eu[:, 0],
-            "uy": eu[:, 1],
-            "uz": eu[:, 2],
-            "vx": ev[:, 0],
-            "vy": ev[:, 1],
-            "vz": ev[:, 2],
-            "L": L,
-            "W": W,
-            "curl": curl,
-            "droop": droop,
-            "serr": np.array([x.serration for x in lf]),
-            "phase": np.array([x.phase for x in lf]),
-        }
-        prm["serr"] = np.concatenate([prm["serr"], prm["serr"]])
-        prm["phase"] = np.concatenate([prm["phase"], prm["phase"]])
-        prm["s0"], prm["s1"] = s0, s1
+        prm = {"nx": n[:, 0], "ny": n[:, 1], "nz": n[:, 2], "no": (n * o).sum(1),
+               "sux": eu[:, 0] / L, "suy": eu[:, 1] / L, "suz": eu[:, 2] / L,
+               "so": (o * eu).sum(1) / L, "svx": ev[:, 0] / W, "svy": ev[:, 1] / W,
+               "svz": ev[:, 2] / W, "sov": (o * ev).sum(1) / W, "s0": s0, "s1": s1,
+               "ux": eu[:, 0], "uy": eu[:, 1], "uz": eu[:, 2], "vx": ev[:, 0], "vy": ev[:, 1],
+               "vz": ev[:, 2], "curlw": curl * W, "droopl": droop * L,
+               "curlw2": curl * W * W, "droopl2": droop * L * L, "serr": serr,
+               "phase": np.tile(np.array([x.phase for x in lf]), npc)}  # fmt: skip
         prm = {k: v.astype(f32) for k, v in prm.items()}
-        inst = np.array([x.inst for x in lf])
-        prm["inst"] = np.concatenate([inst, inst])
-        _rasterize_batched(buf, _boxes(buf, corners, np.zeros(len(o))), _leaflet_kernel, prm)
+        prm["inst"] = np.tile(np.array([x.inst for x in lf], dtype=np.int32), npc)
+        _rasterize_ragged(buf, _boxes(buf, corners, np.zeros(len(o))), _leaflet_kernel, prm)
     return buf
 
 
