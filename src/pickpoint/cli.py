@@ -18,7 +18,12 @@ from pickpoint.errors import PickpointError
 
 #: Modules that add sub-commands. Each defines ``register(subparsers) -> None`` and sets
 #: ``func`` (a callable taking the parsed namespace and returning an exit code) on its parsers.
-COMMAND_MODULES: tuple[str, ...] = ("pickpoint.demo", "pickpoint.models.commands", "pickpoint.data.commands")
+COMMAND_MODULES: tuple[str, ...] = (
+    "pickpoint.demo",
+    "pickpoint.pipeline.commands",
+    "pickpoint.models.commands",
+    "pickpoint.data.commands",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -112,7 +112,7 @@ def pose_data_rgb(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 #: Training arguments that keep a 1-epoch run to seconds on 2 CPU cores.
-TINY_TRAIN = dict(
+TINY_TRAIN: dict = dict(
     epochs=1,
     imgsz=64,
     batch=2,
@@ -126,3 +126,9 @@ TINY_TRAIN = dict(
     deterministic=False,
     mosaic=0.0,
 )
+
+
+@pytest.fixture(scope="session")
+def tiny_train() -> dict:
+    """A copy of :data:`TINY_TRAIN`."""
+    return dict(TINY_TRAIN)

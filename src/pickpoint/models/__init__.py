@@ -1,13 +1,15 @@
 """pickpoint's model zoo on stock Ultralytics (issue 4).
 
-Importing this package is cheap. The plug-in layers (:mod:`pickpoint.models.modules`) become
-usable by name in ordinary Ultralytics model YAMLs as soon as Ultralytics' ``ultralytics.nn.tasks``
-is loaded: immediately if it already is, otherwise the moment it is imported (a one-shot import
-hook; see :mod:`pickpoint.models.registry` for the one hook into Ultralytics itself).
+Importing this package is cheap (no torch) and activates pickpoint's one hook into Ultralytics
+(:mod:`pickpoint.models.registry`): at once if Ultralytics is already loaded, otherwise the moment
+it is. From then on the plug-in layers of :mod:`pickpoint.models.modules` (``C2fStar``,
+``CoordAtt``, ``CBAM``, ``CARAFE``, ``SimAM``, ``CMUNeXt``, ...) can be named in ordinary
+Ultralytics model YAMLs, and checkpoints that contain them load under Ultralytics' restricted
+(``weights_only``) loading. The factory and trainer load on first use of :func:`create` /
+:class:`PickpointYOLO`.
 
 Example:
     >>> import pickpoint.models
-    >>> from ultralytics import YOLO
     >>> model = pickpoint.models.create("starbl-yolo")  # doctest: +SKIP
     >>> model.train(data="data.yaml", epochs=1)  # doctest: +SKIP
 """
@@ -15,21 +17,13 @@ Example:
 from __future__ import annotations
 
 import importlib
-import importlib.abc
-import importlib.util
-import sys
 from typing import Any
 
-__all__ = [
-    "MODELS",
-    "PickpointYOLO",
-    "cfg_path",
-    "create",
-    "ensure_registered",
-    "model_names",
-]
+from pickpoint.models import registry as _registry
 
-_TASKS = "ultralytics.nn.tasks"
+_registry.activate()
+
+__all__ = ["MODELS", "PickpointYOLO", "cfg_path", "create", "ensure_registered", "model_names"]
 
 #: Public name -> defining submodule (imported on first access, PEP 562).
 _LAZY = {
@@ -42,40 +36,8 @@ _LAZY = {
 
 
 def ensure_registered() -> None:
-    """Install the Ultralytics parse hook and safe-load globals now (imports Ultralytics)."""
-    name = "pickpoint.models.registry"
-    module = sys.modules.get(name)
-    if module is not None and not hasattr(module, "install"):
-        return  # registry is being imported right now; it installs itself when its import ends
-    importlib.import_module(name).install()
-
-
-class _RegisterWhenUltralyticsLoads(importlib.abc.MetaPathFinder):
-    """Runs :func:`ensure_registered` right after ``ultralytics.nn.tasks`` has executed."""
-
-    def find_spec(self, fullname: str, path: Any = None, target: Any = None):
-        if fullname != _TASKS:
-            return None
-        if self in sys.meta_path:
-            sys.meta_path.remove(self)  # one-shot; also keeps find_spec below from recursing
-        spec = importlib.util.find_spec(fullname)
-        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
-            return spec
-        exec_module = spec.loader.exec_module
-
-        def exec_and_register(module: Any) -> None:
-            exec_module(module)
-            sys.modules[fullname] = module
-            ensure_registered()
-
-        spec.loader.exec_module = exec_and_register  # type: ignore[method-assign]
-        return spec
-
-
-if _TASKS in sys.modules:
-    ensure_registered()
-elif not any(isinstance(f, _RegisterWhenUltralyticsLoads) for f in sys.meta_path):
-    sys.meta_path.insert(0, _RegisterWhenUltralyticsLoads())
+    """Install the hook and safe globals now (imports Ultralytics); idempotent."""
+    _registry.install()
 
 
 def __getattr__(name: str) -> Any:

@@ -77,7 +77,7 @@ class ModelCard:
 
 def _ablation(suffix: str, row: str, rgbd: bool, params: float, gflops: float) -> ModelCard:
     ch = "rgbd" if rgbd else "rgb"
-    d_row = ("+D" + row[1:] if row.startswith("+") else "+D") if rgbd else row
+    d_row = ("+D" + row if row.startswith("+") else "+D") if rgbd else row
     return ModelCard(
         name=f"yolov8n-pose{suffix}-{ch}",
         yaml=f"yolov8n-pose{suffix}-{ch}.yaml",
