@@ -26,10 +26,12 @@ def test_console_script_is_installed():
     assert out.returncode == 0 and "pickpoint" in out.stdout
 
 
-def test_demo_writes_the_documented_images(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path)]) == 0
-    printed = capsys.readouterr().out
-    assert str(tmp_path) in printed
+def test_core_demo_writes_the_documented_images(tmp_path):
+    from pickpoint.demo import run_core_demo
+
+    paths = run_core_demo(tmp_path)
+    assert set(paths) == {"color", "depth", "rgbd", "normal_angle", "roi_mask", "roi_patches",
+                          "ctd_input"}  # fmt: skip
     rgbd = read_rgbd_png(tmp_path / "rgbd.png")
     depth = read_depth(tmp_path / "depth_mm.png")
     assert rgbd.shape == (480, 640, 4) and depth.dtype == np.uint16

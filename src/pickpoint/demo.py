@@ -1,9 +1,14 @@
-"""``pickpoint demo``: runs the RGB-D core on an embedded synthetic frame.
+"""``pickpoint demo``: the harvest pipeline end to end on embedded synthetic scenes.
 
-Until the harvest pipeline lands, the demo shows what exists: it ray-casts a tilted plane and a
-few fruit-like spheres (``pickpoint.rgbd.toyscene``), then writes the fused 4-channel image
-(seed 000 §2.2.1), the normal-angle image (seed 002 §2.2.3), the ROI mask (seed 002 §2.2.2)
-with its merged patches, and the seed 002 4-channel input into ``runs/demo/``.
+1. Generates a handful of greenhouse scenes with a fixed seed (``pickpoint.data.synth``, seed
+   2026: neither the training seed 0 nor the held-out seed 1 of docs/model-card.md);
+2. runs :class:`pickpoint.pipeline.HarvestPerception` with the shipped default model;
+3. prints, per frame, the targets found and their errors against the generator's exact ground
+   truth (pickable precision / recall, picking-point error in px and mm) and writes overlays,
+   JSON and ``results.jsonl`` into ``runs/demo/``;
+4. writes what the RGB-D core makes of an analytic toy scene into ``runs/demo/core/``: the
+   fused 4-channel image (seed 000 §2.2.1), the normal-angle image (seed 002 §2.2.3), the ROI
+   mask with its merged patches (seed 002 §2.2.2) and the seed 002 4-channel input.
 """
 
 from __future__ import annotations
@@ -11,11 +16,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-__all__ = ["run_demo", "register"]
+__all__ = ["run_core_demo", "run_harvest_demo", "register"]
 
 
-def run_demo(out_dir: str | Path = "runs/demo") -> dict[str, Path]:
-    """Write the demo images; returns ``{name: path}``."""
+def run_core_demo(out_dir: str | Path = "runs/demo/core") -> dict[str, Path]:
+    """Write the RGB-D core images of the toy scene; returns ``{name: path}``."""
     import cv2
     import numpy as np
 
@@ -62,15 +67,72 @@ def run_demo(out_dir: str | Path = "runs/demo") -> dict[str, Path]:
     return paths
 
 
+def run_harvest_demo(
+    out_dir: str | Path = "runs/demo", n_frames: int = 4, seed: int = 2026, model: str = "default"
+):
+    """Generate scenes, detect, score against ground truth; returns (results, score, lines)."""
+    import cv2
+    import numpy as np
+
+    from pickpoint.data.synth import SceneGenerator
+    from pickpoint.pipeline import HarvestPerception, draw_result
+    from pickpoint.pipeline.evaluate import score_results, synth_ground_truth
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    gen = SceneGenerator(seed=seed)
+    perceive = HarvestPerception(model)
+    results, gts, lines = [], [], []
+    with open(out / "results.jsonl", "w") as jsonl:
+        for i in range(n_frames):
+            synth = gen.frame(i)
+            frame = synth.rgbd_frame()
+            res = perceive(frame)
+            gt = synth_ground_truth(synth)
+            results.append(res)
+            gts.append(gt)
+            res.to_json(out / f"{res.frame_id}.json")
+            jsonl.write(res.to_json(indent=None) + "\n")
+            cv2.imwrite(str(out / f"{res.frame_id}.png"), draw_result(frame.color, res)[..., ::-1])
+            s = score_results([res], [gt])
+            lines.append(
+                f"{res.frame_id}: {len(res)} targets ({int(res.pickable.sum())} pickable, "
+                f"{res.dropped_out_of_range} out of range) vs {len(gt)} labelled; pickable "
+                f"P {s.pickable_precision:.2f} R {s.pickable_recall:.2f}; point error median "
+                f"{s.median_px:.1f} px / {s.median_mm:.1f} mm; "
+                f"{sum(res.timings_ms.values()):.0f} ms"
+            )
+            seq = res.harvest_sequence
+            for rank, k in enumerate(seq[:3]):
+                x, y, z = res.xyz_camera[k] * 1000
+                lines.append(f"    #{rank + 1} pick at ({x:.0f}, {y:.0f}, {z:.0f}) mm, conf "
+                             f"{res.confidence[k]:.2f}")  # fmt: skip
+    score = score_results(results, gts)
+    del np
+    return results, score, lines
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
-    paths = run_demo(args.out)
-    print(f"pickpoint demo: wrote {len(paths)} images to {Path(args.out).resolve()}")
-    for name, path in paths.items():
-        print(f"  {name:13s} {path}")
+    out = Path(args.out)
+    results, score, lines = run_harvest_demo(out, args.frames, args.seed, args.model)
+    print(f"pickpoint demo: {len(results)} synthetic frames (seed {args.seed}), model {args.model}")
+    for line in lines:
+        print("  " + line)
+    print(
+        f"  overall: pickable precision {score.pickable_precision:.2f}, recall "
+        f"{score.pickable_recall:.2f}; picking point median {score.median_px:.1f} px, "
+        f"{score.median_mm:.1f} mm over {score.error_mm.size} matched points"
+    )
+    paths = run_core_demo(out / "core")
+    print(f"  overlays, JSON and results.jsonl in {out.resolve()}")
+    print(f"  RGB-D core images ({len(paths)}) in {(out / 'core').resolve()}")
     return 0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("demo", help="run the RGB-D core on an embedded synthetic frame")
+    p = subparsers.add_parser("demo", help="harvest perception on embedded synthetic scenes")
     p.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
+    p.add_argument("--frames", type=int, default=4, help="number of scenes (default 4)")
+    p.add_argument("--seed", type=int, default=2026, help="scene seed (default 2026)")
+    p.add_argument("--model", default="default", help="'default' or a .pt checkpoint")
     p.set_defaults(func=_cmd_demo)

@@ -1,0 +1,87 @@
+"""Scoring harvest results against the synthetic generator's exact ground truth.
+
+Used by ``pickpoint demo``, the model card and the end-to-end tests: detection precision /
+recall of pickable bunches (class and IoU >= 0.5), picking-point error in pixels and the 3D
+error in millimetres of the pipeline's own ``xyz_camera`` against the generator's 3D point.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from pickpoint.eval.instances import Instances
+from pickpoint.eval.matching import detection_counts, match_instances
+from pickpoint.pipeline.result import HarvestResult
+
+__all__ = ["synth_ground_truth", "result_instances", "HarvestScore", "score_results"]
+
+
+def synth_ground_truth(frame) -> Instances:
+    """Labelled bunches of a :class:`pickpoint.data.synth.SynthFrame` as :class:`Instances`.
+
+    Keypoints are converted to the corner-origin pixel convention of the results (+0.5 px);
+    only pickable bunches with a visible point (visibility 2) count as visible.
+    """
+    bunches = [b for b in frame.labels.bunches if b.labelled and b.box_xyxy is not None]
+    if not bunches:
+        return Instances(np.zeros((0, 4)), np.zeros(0), None, np.zeros((0, 1, 2)),
+                         np.zeros((0, 1), bool), np.zeros((0, 1, 3)))  # fmt: skip
+    boxes = np.array([b.box_xyxy for b in bunches], np.float64)
+    cls = np.array([b.cls for b in bunches], np.int64)
+    uv = np.array([b.pick_uv for b in bunches], np.float64) + 0.5
+    vis = np.array([(b.cls == 0) and b.visibility == 2 for b in bunches])
+    xyz = np.array([b.pick_xyz_m for b in bunches], np.float64)
+    return Instances(boxes, cls, None, uv[:, None], vis[:, None], xyz[:, None])
+
+
+def result_instances(result: HarvestResult) -> Instances:
+    """A :class:`HarvestResult` as scored :class:`Instances` (picking points as keypoint 0)."""
+    return Instances(
+        result.xyxy, result.class_id, result.confidence, result.pick_xy[:, None],
+        np.isfinite(result.pick_xy[:, :1]), result.xyz_camera[:, None],
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class HarvestScore:
+    """Per-set scores: pickable P / R, all-class P / R, point errors (px, mm)."""
+
+    pickable_precision: float
+    pickable_recall: float
+    precision: float
+    recall: float
+    error_px: np.ndarray
+    error_mm: np.ndarray
+
+    @property
+    def median_px(self) -> float:
+        return float(np.median(self.error_px)) if self.error_px.size else float("nan")
+
+    @property
+    def median_mm(self) -> float:
+        return float(np.median(self.error_mm)) if self.error_mm.size else float("nan")
+
+
+def score_results(
+    results: Sequence[HarvestResult], ground_truth: Sequence[Instances], pickable_id: int = 0
+) -> HarvestScore:
+    """Score results against ground truth (same order); conf threshold is the pipeline's."""
+    preds = [result_instances(r) for r in results]
+    pick = detection_counts(preds, ground_truth, conf=0.0, class_ids=[pickable_id])
+    allc = detection_counts(preds, ground_truth, conf=0.0)
+    px, mm = [], []
+    for p, g in zip(preds, ground_truth, strict=True):
+        m = match_instances(p, g)
+        for i, j in zip(m.pred, m.gt, strict=True):
+            if not g.keypoint_visible[j, 0] or not np.isfinite(p.keypoints[i, 0, 0]):
+                continue
+            px.append(float(np.linalg.norm(p.keypoints[i, 0] - g.keypoints[j, 0])))
+            if np.isfinite(p.keypoints_3d[i, 0, 0]):
+                mm.append(
+                    1000.0 * float(np.linalg.norm(p.keypoints_3d[i, 0] - g.keypoints_3d[j, 0]))
+                )
+    return HarvestScore(pick.precision, pick.recall, allc.precision, allc.recall,
+                        np.asarray(px), np.asarray(mm))  # fmt: skip
