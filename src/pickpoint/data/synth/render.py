@@ -85,6 +85,9 @@ class _Buffers:
         np.copyto(self.tex[y0:y1, x0:x1], np.float32(1.0) if tex is None else tex, where=m)
 
 
+_CHUNK = 16384
+
+
 def _boxes(buf: _Buffers, pts: np.ndarray, margin: np.ndarray) -> tuple[np.ndarray, ...]:
     """Pixel boxes of K primitives from their 3D extreme points ``(K, M, 3)`` and margins (K,)."""
     s = buf.scene
@@ -130,25 +133,28 @@ def _rasterize_ragged(buf: _Buffers, boxes: tuple[np.ndarray, ...], kernel, para
     px = np.repeat(x0[ks].astype(np.int32)[r_k], r_w) + col
     py = np.repeat(r_y, r_w)
     pid = np.repeat(ks.astype(np.int32)[r_k], r_w)
-    dx = np.take(buf.dx, px)
-    dy = np.take(buf.dy, py)
-    z, attrs = kernel(dx, dy, pid, params)
-    valid = np.flatnonzero(np.isfinite(z))
-    if valid.size == 0:
-        return
-    idx = py[valid].astype(np.int64) * buf.w + px[valid]
-    zf = z[valid]
     bz = buf.z.reshape(-1)
-    np.minimum.at(bz, idx, zf)
-    win = zf == bz[idx]
-    sel = valid[win]
-    iw = idx[win]
-    nx, ny, nz, tex = attrs(sel)
-    buf.inst.reshape(-1)[iw] = np.take(params["inst"], pid[sel])
-    buf.n[0].reshape(-1)[iw] = nx
-    buf.n[1].reshape(-1)[iw] = ny
-    buf.n[2].reshape(-1)[iw] = nz
-    buf.tex.reshape(-1)[iw] = 1.0 if tex is None else tex
+    # chunks of ~16k candidates keep the kernel's temporaries in the CPU cache
+    for c0 in range(0, n_pix, _CHUNK):
+        cx_, cy_, cp = px[c0 : c0 + _CHUNK], py[c0 : c0 + _CHUNK], pid[c0 : c0 + _CHUNK]
+        dx = np.take(buf.dx, cx_)
+        dy = np.take(buf.dy, cy_)
+        z, attrs = kernel(dx, dy, cp, params)
+        valid = np.flatnonzero(np.isfinite(z))
+        if valid.size == 0:
+            continue
+        idx = cy_[valid].astype(np.int64) * buf.w + cx_[valid]
+        zf = z[valid]
+        np.minimum.at(bz, idx, zf)
+        win = zf == bz[idx]
+        sel = valid[win]
+        iw = idx[win]
+        nx, ny, nz, tex = attrs(sel)
+        buf.inst.reshape(-1)[iw] = np.take(params["inst"], cp[sel])
+        buf.n[0].reshape(-1)[iw] = nx
+        buf.n[1].reshape(-1)[iw] = ny
+        buf.n[2].reshape(-1)[iw] = nz
+        buf.tex.reshape(-1)[iw] = 1.0 if tex is None else tex
 
 
 def _sphere_kernel(dx, dy, pid, p):  # noqa: ANN001, ANN202
@@ -436,28 +442,36 @@ def sensor_depth(
     dark or specular surfaces; zero outside ``depth_range_m``.
     """
     h, w = z_m.shape
-    z = np.where(np.isfinite(z_m), z_m, _FAR).astype(np.float32)
+    z = np.minimum(z_m, _FAR).astype(np.float32)  # inf (nothing hit) -> far away
     kernel = np.ones((3, 3), np.uint8)
     zmax = cv2.dilate(z, kernel)
     zmin = cv2.erode(z, kernel)
-    edge = (zmax - zmin) > (0.02 + 0.03 * zmin)
     if params.flying_pixel_prob > 0:
-        ei = np.flatnonzero(edge)
+        ei = np.flatnonzero((zmax - zmin) > (0.02 + 0.03 * zmin))
         fly = ei[rng.random(ei.size) < params.flying_pixel_prob]
         mix = rng.random(fly.size).astype(np.float32)
         lo_, hi_ = zmin.reshape(-1)[fly], zmax.reshape(-1)[fly]
         z.reshape(-1)[fly] = lo_ + mix * (np.minimum(hi_, lo_ + 1.5) - lo_)
-    sigma = (params.depth_sigma_mm + params.depth_sigma_mm_per_m2 * z * z) * 1e-3
-    z = z + _gaussian(rng, (h, w)) * sigma
+    noise = _gaussian(rng, (h, w))
+    blob = None
     if params.hole_prob > 0:
         small = rng.random((max(h // 6, 1), max(w // 6, 1)), dtype=np.float32)
         blob = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
-        risky = (luma < params.hole_dark_luma) | (specular > params.hole_specular)
-        holes = risky & (blob < params.hole_prob)
-        z = np.where(holes, 0.0, z)
     lo, hi = params.depth_range_m
-    valid = (z >= lo) & (z <= hi)
-    return np.where(valid, np.round(z * 1000.0), 0).astype(np.uint16)
+    a_m, b_m = params.depth_sigma_mm * 1e-3, params.depth_sigma_mm_per_m2 * 1e-3
+    out = np.empty((h, w), np.uint16)
+    step = max(1, _CHUNK // w)
+    for r0 in range(0, h, step):  # strips keep the temporaries in the CPU cache
+        rs = slice(r0, min(r0 + step, h))
+        zs = z[rs]
+        zs = zs + noise[rs] * (a_m + b_m * zs * zs)
+        keep = (zs >= lo) & (zs <= hi)
+        if blob is not None:
+            risky = (luma[rs] < params.hole_dark_luma) | (specular[rs] > params.hole_specular)
+            keep &= ~(risky & (blob[rs] < params.hole_prob))
+        zs *= keep
+        out[rs] = (zs * 1000.0 + 0.5).astype(np.uint16)
+    return out
 
 
 def render(scene: Scene, params: SynthParams, rng: np.random.Generator) -> RenderOutput:
@@ -470,40 +484,49 @@ def render(scene: Scene, params: SynthParams, rng: np.random.Generator) -> Rende
     bg_col, bg_z = _background(scene)
     z_true = np.where(bg, bg_z, buf.z)
 
-    nx, ny, nz = buf.n
     sd = light.sun_dir.astype(np.float32)
-    lam = np.maximum(nx * sd[0] + ny * sd[1] + nz * sd[2], 0.0)
-    fill = np.maximum(-nz, 0.0)
-    shade = light.ambient * (0.75 - 0.35 * ny) + light.sun * lam + 0.25 * fill
-    lit = shade * buf.tex
-    # Blinn-Phong on glossy materials only (view direction ~ -z)
-    spec_lut = lut["specular"]
-    spec = np.zeros_like(shade)
-    gi = np.flatnonzero(np.take(spec_lut > 0.2, inst))
-    if gi.size:
-        hv = sd + np.array([0.0, 0.0, -1.0], dtype=np.float32)
-        hv /= np.linalg.norm(hv)
-        ig = inst.reshape(-1)[gi]
-        gx, gy, gz = nx.reshape(-1)[gi], ny.reshape(-1)[gi], nz.reshape(-1)[gi]
-        nh = np.maximum(gx * hv[0] + gy * hv[1] + gz * hv[2], 0.0)
-        sh = np.take(lut["shininess"], ig)
-        nf = np.maximum(-gz, 0.0) ** sh
-        spec.reshape(-1)[gi] = np.take(spec_lut, ig) * (light.sun * nh**sh + 0.35 * nf * nf)
-    # planar colour pipeline (per channel (H, W) arrays are much faster than (H, W, 3) ones)
+    hv = sd + np.array([0.0, 0.0, -1.0], dtype=np.float32)
+    hv /= np.linalg.norm(hv)
     gain = (light.exposure * light.wb_gains).astype(np.float32)
-    bg_planes = cv2.split(bg_col)
-    planes, luma = [], np.zeros_like(shade)
-    for c, wl in enumerate((0.3, 0.59, 0.11)):
-        ch = np.take(lut["albedo"][:, c], inst)
-        ch *= lit
-        ch += spec
-        np.copyto(ch, bg_planes[c], where=bg)
-        luma += wl * ch
-        ch *= gain[c]
-        np.minimum(ch, 1.0, out=ch)
-        np.sqrt(ch, out=ch)
-        # display gamma 2.0 (sqrt) instead of 2.2: same look, a third of the cost
-        planes.append(cv2.convertScaleAbs(ch, alpha=255.0))
+    glossy = lut["specular"] > 0.2
+    alb = [np.ascontiguousarray(lut["albedo"][:, c]) for c in range(3)]
+    h, w = inst.shape
+    spec = np.zeros((h, w), np.float32)
+    luma = np.zeros((h, w), np.float32)
+    planes = [np.empty((h, w), np.uint8) for _ in range(3)]
+    # horizontal strips keep the temporaries in the CPU cache
+    step = max(1, _CHUNK // w)
+    for r0 in range(0, h, step):
+        rs = slice(r0, min(r0 + step, h))
+        nx, ny, nz = buf.n[0, rs], buf.n[1, rs], buf.n[2, rs]
+        ins = inst[rs]
+        lam = np.maximum(nx * sd[0] + ny * sd[1] + nz * sd[2], 0.0)
+        shade = light.ambient * (0.75 - 0.35 * ny) + light.sun * lam + 0.25 * np.maximum(-nz, 0.0)
+        lit = shade * buf.tex[rs]
+        # Blinn-Phong on glossy materials only (view direction ~ -z)
+        sp = spec[rs]
+        gi = np.flatnonzero(np.take(glossy, ins))
+        if gi.size:
+            ig = ins.reshape(-1)[gi]
+            gz = nz.reshape(-1)[gi]
+            nh = np.maximum(nx.reshape(-1)[gi] * hv[0] + ny.reshape(-1)[gi] * hv[1] + gz * hv[2], 0)
+            sh = np.take(lut["shininess"], ig)
+            nf = np.maximum(-gz, 0.0) ** sh
+            sp.reshape(-1)[gi] = np.take(lut["specular"], ig) * (
+                light.sun * nh**sh + 0.35 * nf * nf
+            )
+        bgs = bg[rs]
+        lu = luma[rs]
+        for c, wl in enumerate((0.3, 0.59, 0.11)):
+            ch = np.take(alb[c], ins)
+            ch *= lit
+            ch += sp
+            np.copyto(ch, bg_col[rs, :, c], where=bgs)
+            lu += wl * ch
+            ch *= gain[c]
+            np.minimum(ch, 1.0, out=ch)
+            np.sqrt(ch, out=ch)  # display gamma 2.0 (sqrt): the look of 2.2 at a third of the cost
+            planes[c][rs] = cv2.convertScaleAbs(ch, alpha=255.0)
     img = cv2.merge(planes)
     if light.blur_px > 1:
         img = cv2.filter2D(img, -1, _motion_kernel(light.blur_px, light.blur_angle_deg))

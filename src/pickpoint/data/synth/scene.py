@@ -417,14 +417,15 @@ def polyline_points(poly: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
-    return v / max(math.sqrt(float(v @ v)), 1e-12)
+    x, y, z = np.asarray(v, dtype=np.float64).tolist()
+    n = max(math.sqrt(x * x + y * y + z * z), 1e-12)
+    return np.array([x / n, y / n, z / n])
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """3-vector cross product (np.cross is slow for single vectors)."""
-    a0, a1, a2 = (float(x) for x in a)
-    b0, b1, b2 = (float(x) for x in b)
+    a0, a1, a2 = np.asarray(a, dtype=np.float64).tolist()
+    b0, b1, b2 = np.asarray(b, dtype=np.float64).tolist()
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
@@ -554,16 +555,20 @@ def add_truss(
     score = stage + 0.45 * (1.0 - k / max(n_fruits - 1, 1)) - 0.2 + rng.normal(0.0, 0.08, n_fruits)
     jitter = rng.uniform(0.85, 1.15, (n_fruits, 3))
     shin = rng.uniform(30, 70, n_fruits)
+    ripe = np.where(score > 0.66, 2, np.where(score > 0.4, 1, 0))
+    table = np.array([_FRUIT_ALBEDO[n] for n in RIPENESS])
+    albs = np.clip(table[ripe] * jitter, 0, 1).tolist()
+    calyx = tip + d * (r * 0.25)[:, None]
+    rl, shl = r.tolist(), shin.tolist()
     for i in range(n_fruits):
         if detail:
             scene.capsules.append(Capsule(inst_p, base[i], tip[i], 0.0012))
-            scene.spheres.append(Sphere(inst_c, tip[i] + d[i] * r[i] * 0.25, r[i] * 0.32))
-        ripeness = "red" if score[i] > 0.66 else ("orange" if score[i] > 0.4 else "green")
-        alb = np.clip(np.array(_FRUIT_ALBEDO[ripeness]) * jitter[i], 0, 1)
-        fmat = Material((float(alb[0]), float(alb[1]), float(alb[2])), 0.55, float(shin[i]))
+            scene.spheres.append(Sphere(inst_c, calyx[i], rl[i] * 0.32))
+        ripeness = RIPENESS[ripe[i]]
+        fmat = Material(tuple(albs[i]), 0.55, shl[i])
         inst_f = scene.add_instance(FRUIT, fmat, row=row, bunch=b_index, fruit=i)
-        scene.spheres.append(Sphere(inst_f, center[i], float(r[i])))
-        bunch.fruits.append(FruitRecord(inst_f, center[i], float(r[i]), ripeness))
+        scene.spheres.append(Sphere(inst_f, center[i], rl[i]))
+        bunch.fruits.append(FruitRecord(inst_f, center[i], rl[i], ripeness))
         bunch.instance_ids.append(inst_f)
     scene.bunches.append(bunch)
     return bunch
