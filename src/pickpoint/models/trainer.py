@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any
 
@@ -114,11 +115,17 @@ class _PickpointTrainerMixin:
     """Shared ``get_model`` checks and the RGB-D colour jitter."""
 
     data: dict[str, Any]
+    #: The in-memory model config of the PickpointYOLO that started training. Ultralytics builds a
+    #: YAML-born model again from ``args.model`` (the file path), which would drop the scale,
+    #: channel and loss choices made in Python; this dict is used instead of that path.
+    model_cfg: dict[str, Any] | None = None
 
     def _cfg_dict(self, cfg: Any) -> Any:
-        if cfg is None or isinstance(cfg, dict):
+        if isinstance(cfg, dict):
             return cfg
-        return yaml_model_load(cfg)
+        if self.model_cfg is not None:
+            return copy.deepcopy(self.model_cfg)
+        return None if cfg is None else yaml_model_load(cfg)
 
     def build_dataset(self, img_path: str, mode: str = "train", batch: int | None = None):
         dataset = super().build_dataset(img_path, mode=mode, batch=batch)  # type: ignore[misc]
@@ -290,4 +297,13 @@ class PickpointYOLO(YOLO):
             and not Path(str(data)).is_file()
         ):
             raise FileFormatError(f"data config {data} does not exist")
-        return super().train(trainer=trainer, **kwargs)
+        base = trainer or self._smart_load("trainer")
+        cfg = copy.deepcopy(yaml) if yaml is not None and not self.ckpt else None
+
+        def make_trainer(overrides: Any = None, _callbacks: Any = None):
+            t = base(overrides=overrides, _callbacks=_callbacks)
+            if cfg is not None and isinstance(t, _PickpointTrainerMixin):
+                t.model_cfg = cfg
+            return t
+
+        return super().train(trainer=make_trainer, **kwargs)

@@ -28,8 +28,9 @@ class SimAM(nn.Module):
         self.e_lambda = float(e_lambda)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        n = x.shape[2] * x.shape[3] - 1
+        # n = H * W - 1 as a tensor, so traced / dynamic ONNX graphs keep it shape-dependent
+        n = (torch.ones_like(x[:1, :1]).sum() - 1).clamp_min(1)
         d = (x - x.mean(dim=(2, 3), keepdim=True)).pow(2)
-        v = d.sum(dim=(2, 3), keepdim=True) / max(n, 1)
+        v = d.sum(dim=(2, 3), keepdim=True) / n
         e_inv = d / (4 * (v + self.e_lambda)) + 0.5
         return x * e_inv.sigmoid()
