@@ -209,3 +209,63 @@ def test_render_and_labels_are_separate_steps(small_params: SynthParams) -> None
     out = render(scene, small_params, rng)
     labels = make_labels(scene, out, small_params)
     assert len(labels.bunches) == len(scene.bunches)
+
+
+def _exact_hits(scene: Scene, dist2_fn) -> np.ndarray:  # noqa: ANN001
+    u = (np.arange(scene.width) - scene.cx) / scene.fx
+    v = (np.arange(scene.height) - scene.cy) / scene.fy
+    d = np.stack(np.broadcast_arrays(u[None, :], v[:, None], np.ones((scene.height, scene.width))),
+                 axis=-1)  # fmt: skip
+    return dist2_fn(d / np.linalg.norm(d, axis=-1, keepdims=True))
+
+
+@pytest.mark.parametrize("center", [(0.0, 0.0, 0.4), (0.22, 0.15, 0.5), (-0.23, -0.16, 0.45)])
+def test_sphere_silhouette_and_depth_are_exact(center: tuple) -> None:
+    import importlib
+
+    from pickpoint.data.synth.scene import FRUIT, Material, Sphere
+
+    raster = importlib.import_module("pickpoint.data.synth.render").rasterize
+    scene = Scene.empty(SynthParams())
+    inst = scene.add_instance(FRUIT, Material((0.5, 0.1, 0.1)))
+    c, r = np.array(center), 0.02
+    scene.spheres.append(Sphere(inst, c, r))
+    buf = raster(scene)
+    exact = _exact_hits(scene, lambda dn: (c @ c) - (dn @ c) ** 2 < r * r)
+    got = buf.inst == inst
+    assert (got != exact).sum() <= 2  # float32 ties on the rim
+    ys, xs = np.nonzero(got & exact)
+    # depth z of the first hit along the ray: t * d_z with t = d.c - sqrt(r^2 - |c - (d.c) d|^2)
+    d = np.stack([(xs - scene.cx) / scene.fx, (ys - scene.cy) / scene.fy, np.ones(xs.size)], 1)
+    dn = d / np.linalg.norm(d, axis=1, keepdims=True)
+    b = dn @ c
+    t = b - np.sqrt(np.maximum(r * r - ((c @ c) - b * b), 0))
+    np.testing.assert_allclose(buf.z[ys, xs], t * dn[:, 2], atol=1e-4)  # float32 at the rim
+    # normals are unit and point at the camera
+    n = buf.n[:, ys, xs]
+    np.testing.assert_allclose(np.linalg.norm(n, axis=0), 1.0, atol=1e-3)
+    assert (n[2] < 0.05).all()
+
+
+def test_capsule_silhouette_is_exact() -> None:
+    import importlib
+
+    from pickpoint.data.synth.scene import STEM, Capsule, Material
+
+    raster = importlib.import_module("pickpoint.data.synth.render").rasterize
+    scene = Scene.empty(SynthParams(width=320, height=240))
+    inst = scene.add_instance(STEM, Material((0.2, 0.3, 0.1)))
+    a, b, r = np.array([-0.2, -0.1, 0.5]), np.array([0.15, 0.12, 0.6]), 0.01
+    scene.capsules.append(Capsule(inst, a, b, r))
+
+    def dist2(dn: np.ndarray) -> np.ndarray:
+        # distance between the ray and the segment, by dense sampling of the segment
+        ts = np.linspace(0, 1, 400)
+        pts = a + ts[:, None] * (b - a)
+        proj = np.einsum("hwk,nk->hwn", dn, pts)
+        return ((pts * pts).sum(1) - proj**2).min(axis=-1) < r * r
+
+    got = buf_inst = raster(scene).inst == inst
+    exact = _exact_hits(scene, dist2)
+    assert buf_inst.sum() > 500
+    assert (got != exact).sum() <= 0.01 * exact.sum()

@@ -97,7 +97,9 @@ def _boxes(buf: _Buffers, pts: np.ndarray, margin: np.ndarray) -> tuple[np.ndarr
     zs = np.where(z > 0.02, z, 1.0)
     u = s.fx * pts[..., 0] / zs + s.cx
     v = s.fy * pts[..., 1] / zs + s.cy
-    m = margin * s.fx / np.where(ok, zmin, 1.0) + 1.5
+    # off-axis spheres project to ellipses stretched by up to 1 / cos^2 of the viewing angle
+    off = np.maximum(np.abs(u - s.cx).max(axis=1), np.abs(v - s.cy).max(axis=1)) / s.fx
+    m = margin * s.fx / np.where(ok, zmin, 1.0) * (1.0 + off * off) + 1.5
     x0 = np.maximum(np.floor(u.min(axis=1) - m), 0).astype(np.int64)
     x1 = np.minimum(np.ceil(u.max(axis=1) + m) + 1, buf.w).astype(np.int64)
     y0 = np.maximum(np.floor(v.min(axis=1) - m), 0).astype(np.int64)
