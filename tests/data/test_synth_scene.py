@@ -241,10 +241,11 @@ def test_sphere_silhouette_and_depth_are_exact(center: tuple) -> None:
     b = dn @ c
     t = b - np.sqrt(np.maximum(r * r - ((c @ c) - b * b), 0))
     np.testing.assert_allclose(buf.z[ys, xs], t * dn[:, 2], atol=1e-4)  # float32 at the rim
-    # normals are unit and point at the camera
+    # normals are unit, equal (p - c) / r and face the viewing ray
     n = buf.n[:, ys, xs]
     np.testing.assert_allclose(np.linalg.norm(n, axis=0), 1.0, atol=1e-3)
-    assert (n[2] < 0.05).all()
+    np.testing.assert_allclose(n.T, (d * buf.z[ys, xs][:, None] - c) / r, atol=5e-3)
+    assert ((n.T * dn).sum(axis=1) < 1e-3).all()
 
 
 def test_capsule_silhouette_is_exact() -> None:
