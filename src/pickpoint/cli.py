@@ -21,6 +21,7 @@ from pickpoint.errors import PickpointError
 COMMAND_MODULES: tuple[str, ...] = (
     "pickpoint.demo",
     "pickpoint.pipeline.commands",
+    "pickpoint.eval.commands",
     "pickpoint.models.commands",
     "pickpoint.data.commands",
 )

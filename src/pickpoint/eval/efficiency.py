@@ -28,14 +28,19 @@ class Complexity:
 
 
 def complexity(model, imgsz: int = 640) -> Complexity:
-    """Complexity of an Ultralytics ``YOLO`` or ``nn.Module`` model.
+    """Complexity of an Ultralytics ``YOLO`` or ``nn.Module`` model, fused (Conv + BN).
 
-    Uses ``ultralytics.utils.torch_utils.get_num_params`` and ``get_flops`` (the numbers
-    ``model.info()`` prints).
+    Uses ``ultralytics.utils.torch_utils.get_num_params`` and ``get_flops`` on a fused copy:
+    the numbers ``model.info()`` prints after ``fuse()``, as Ultralytics reports at validation
+    and as the papers quote them.
     """
+    import copy
+
     from ultralytics.utils.torch_utils import get_flops, get_num_params
 
-    net = getattr(model, "model", model)
+    net = copy.deepcopy(getattr(model, "model", model)).eval()
+    if hasattr(net, "fuse"):
+        net = net.fuse(verbose=False)
     return Complexity(get_num_params(net) / 1e6, float(get_flops(net, imgsz)), imgsz)
 
 

@@ -1,0 +1,88 @@
+"""``pickpoint experiment ablation|compare``: seed 000 Tables 1 and 2 on the user's data."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+__all__ = ["register"]
+
+
+def _machine() -> str:
+    import os
+    import platform
+
+    cpu = platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import torch
+
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
+    return f"{cpu}, {os.cpu_count()} logical cores, {gpu}, torch {torch.__version__}"
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    from pickpoint.eval.dataset import absolute_data_yaml, load_split
+    from pickpoint.eval.experiments import (
+        ABLATION_GRID,
+        COMPARE_DEFAULT,
+        Row,
+        RunSettings,
+        _slug,
+        build_model,
+        run_rows,
+    )
+    from pickpoint.eval.report import write_overlays, write_plots, write_report, write_tables
+    from pickpoint.models import PickpointYOLO
+
+    out = Path(args.out or f"runs/experiment/{args.kind}")
+    if args.kind == "ablation":
+        rows = ABLATION_GRID
+        title = "Ablation (seed 000 Table 1 layout)"
+    else:
+        args.models = args.models or list(COMPARE_DEFAULT)
+        rows = tuple(Row(m, m, 4, "l1" if m == "starbl-yolo" else "oks") for m in args.models)
+        for r in rows:  # fail before hours of training, not after
+            build_model(r.model, r.channels, out / "cfg")
+        title = "Model comparison (seed 000 Table 2 layout)"
+    extra = {}
+    for item in args.set or []:
+        k, _, v = item.partition("=")
+        extra[k] = v
+    settings = RunSettings(args.epochs, args.imgsz, args.batch, args.workers, args.device, extra)
+    records = run_rows(rows, args.data, out, settings, args.seeds)
+    write_tables(records, out, title)
+    write_plots(records, out)
+    last = rows[-1]
+    run = out / "runs" / f"{_slug(last.name)}-s{args.seeds[0]}"
+    split = load_split(absolute_data_yaml(args.data, out / "data_4ch.yaml", 4), "test")
+    write_overlays(PickpointYOLO(str(run / "weights" / "last.pt")), split, last.channels,
+                   args.imgsz, out)  # fmt: skip
+    command = "pickpoint " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    report = write_report(out, title, command, _machine())
+    print((out / "table.md").read_text())
+    print(f"report: {report}")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("experiment", help="train + evaluate the papers' tables")
+    p.add_argument("kind", choices=["ablation", "compare"])
+    p.add_argument("--data", required=True, help="Ultralytics pose data.yaml (4-channel images)")
+    p.add_argument("--models", nargs="+", default=None, help="compare: model names")
+    p.add_argument("--epochs", type=int, default=100)
+    p.add_argument("--imgsz", type=int, default=640)
+    p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--workers", type=int, default=0)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0])
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="other training args")
+    p.add_argument("--out", help="run folder (default runs/experiment/KIND)")
+    p.set_defaults(func=_cmd)
