@@ -88,51 +88,120 @@ class _Buffers:
 _CHUNK = 16384
 
 
-def _boxes(buf: _Buffers, pts: np.ndarray, margin: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Pixel boxes of K primitives from their 3D extreme points ``(K, M, 3)`` and margins (K,)."""
+def _project_px(buf: _Buffers, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixel coordinates ``u, v`` of 3D points ``(..., 3)`` and a mask of points in front."""
     s = buf.scene
     z = pts[..., 2]
-    zmin = z.min(axis=1) - margin
-    ok = zmin > 0.02
-    zs = np.where(z > 0.02, z, 1.0)
-    u = s.fx * pts[..., 0] / zs + s.cx
-    v = s.fy * pts[..., 1] / zs + s.cy
-    # off-axis spheres project to ellipses stretched by up to 1 / cos^2 of the viewing angle
-    off = np.maximum(np.abs(u - s.cx).max(axis=1), np.abs(v - s.cy).max(axis=1)) / s.fx
-    m = margin * s.fx / np.where(ok, zmin, 1.0) * (1.0 + off * off) + 1.5
-    x0 = np.maximum(np.floor(u.min(axis=1) - m), 0).astype(np.int64)
-    x1 = np.minimum(np.ceil(u.max(axis=1) + m) + 1, buf.w).astype(np.int64)
-    y0 = np.maximum(np.floor(v.min(axis=1) - m), 0).astype(np.int64)
-    y1 = np.minimum(np.ceil(v.max(axis=1) + m) + 1, buf.h).astype(np.int64)
-    ok &= (x1 > x0) & (y1 > y0)
-    return x0, x1, y0, y1, ok
+    front = z > 0.02
+    zs = np.where(front, z, 1.0)
+    return s.fx * pts[..., 0] / zs + s.cx, s.fy * pts[..., 1] / zs + s.cy, front
 
 
-def _rasterize_ragged(buf: _Buffers, boxes: tuple[np.ndarray, ...], kernel, params: dict) -> None:  # noqa: ANN001
-    """Run ``kernel`` once on the pixels of all primitives' boxes and z-test into ``buf``.
+def _radius_px(
+    buf: _Buffers, u: np.ndarray, v: np.ndarray, z: np.ndarray, r: np.ndarray
+) -> np.ndarray:
+    """Conservative projected radius (px) of a sphere of radius ``r`` at depth ``z``.
 
-    The boxes are concatenated into flat (ragged) arrays: ``pid`` (N,) says which primitive a
-    candidate pixel belongs to, ``dx``, ``dy`` (N,) are its ray slopes. ``kernel(dx, dy, pid,
-    params)`` returns the depth ``z`` (N,) (``inf`` where the ray misses) and ``attrs(sel)``, a
-    function giving ``(nx, ny, nz, tex)`` for the candidates ``sel`` that won the z-test (``tex``
-    may be None), so that normals and textures are only computed for visible pixels. One call per
-    primitive type: no Python loop over primitives, no padding.
+    Off-axis spheres project to ellipses stretched by up to 1 / cos^2 of the viewing angle.
     """
-    x0, x1, y0, y1, ok = boxes
+    s = buf.scene
+    off2 = ((u - s.cx) ** 2 + (v - s.cy) ** 2) / (s.fx * s.fx)
+    return r * s.fx / np.maximum(z - r, 1e-3) * (1.0 + off2) + 1.0
+
+
+def _sphere_polys(buf: _Buffers, c: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Octagons (K, 8, 2) circumscribing the projected discs of spheres."""
+    u, v, front = _project_px(buf, c)
+    m = _radius_px(buf, u, v, c[:, 2], r) * 1.0824  # circumradius of the octagon
+    ang = np.arange(8) * (np.pi / 4)
+    polys = np.stack(
+        [u[:, None] + m[:, None] * np.cos(ang), v[:, None] + m[:, None] * np.sin(ang)], -1
+    )
+    return polys, front & (c[:, 2] - r > 0.02)
+
+
+def _capsule_polys(
+    buf: _Buffers, a: np.ndarray, b: np.ndarray, r: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rectangles (K, 4, 2) around the projected axis, grown by the projected radius.
+
+    Straight lines project to straight lines and each cross-section projects within the
+    projected radius of the axis point, so the rectangle contains the capsule's silhouette.
+    """
+    ua, va, fa = _project_px(buf, a)
+    ub, vb, fb = _project_px(buf, b)
+    m = np.maximum(_radius_px(buf, ua, va, a[:, 2], r), _radius_px(buf, ub, vb, b[:, 2], r))
+    tx, ty = ub - ua, vb - va
+    ln = np.hypot(tx, ty)
+    good = ln > 1e-9
+    tx = np.where(good, tx / np.maximum(ln, 1e-9), 1.0)
+    ty = np.where(good, ty / np.maximum(ln, 1e-9), 0.0)
+    nx, ny = -ty * m, tx * m
+    tx, ty = tx * m, ty * m
+    polys = np.stack(
+        [
+            np.stack([ua - tx + nx, va - ty + ny], -1),
+            np.stack([ub + tx + nx, vb + ty + ny], -1),
+            np.stack([ub + tx - nx, vb + ty - ny], -1),
+            np.stack([ua - tx - nx, va - ty - ny], -1),
+        ],
+        axis=1,
+    )
+    ok = fa & fb & (np.minimum(a[:, 2], b[:, 2]) - r > 0.02)
+    return polys, ok
+
+
+def _rasterize_ragged(
+    buf: _Buffers, polys: np.ndarray, ok: np.ndarray, kernel, params: dict
+) -> None:  # noqa: ANN001
+    """Run ``kernel`` once on the candidate pixels of all primitives and z-test into ``buf``.
+
+    Each primitive comes with a simple polygon ``polys[k]`` (P, 2) in pixel coordinates that
+    contains its silhouette; per image row, the pixels between the polygon's leftmost and
+    rightmost edge crossing (+-1 px) are candidates (a scanline rasteriser). The candidates of all
+    primitives are concatenated into flat (ragged) arrays: ``pid`` (N,) says which primitive a
+    candidate belongs to, ``dx``, ``dy`` (N,) are its ray slopes. ``kernel(dx, dy, pid, params)``
+    returns the depth ``z`` (N,) (``inf`` where the ray misses) and ``attrs(sel)``, a function
+    giving ``(nx, ny, nz, tex)`` for the candidates ``sel`` that won the z-test (``tex`` may be
+    None), so that normals and textures are only computed for visible pixels. One call per
+    primitive type: no Python loop over primitives.
+    """
+    h, w = buf.h, buf.w
+    vy = polys[..., 1]
+    vx = polys[..., 0]
+    y0 = np.maximum(np.floor(vy.min(axis=1)) - 1, 0)
+    y1 = np.minimum(np.ceil(vy.max(axis=1)) + 2, h)
+    ok = ok & (y1 > y0) & (vx.max(axis=1) >= -1) & (vx.min(axis=1) <= w)
     ks = np.flatnonzero(ok)
     if ks.size == 0:
         return
-    # expand boxes into rows, rows into pixels (int32, no division)
-    bw = (x1[ks] - x0[ks]).astype(np.int32)
-    bh = (y1[ks] - y0[ks]).astype(np.int32)
+    y0, y1 = y0[ks].astype(np.int32), y1[ks].astype(np.int32)
+    bh = y1 - y0
     r_k = np.repeat(np.arange(ks.size, dtype=np.int32), bh)
     r_first = np.repeat(np.cumsum(bh, dtype=np.int32) - bh, bh)
-    r_y = y0[ks].astype(np.int32)[r_k] + np.arange(r_k.size, dtype=np.int32) - r_first
-    r_w = bw[r_k]
-    r_start = np.cumsum(r_w, dtype=np.int32) - r_w
+    r_y = y0[r_k] + np.arange(r_k.size, dtype=np.int32) - r_first
+    # scanline: leftmost / rightmost crossing of the row with the polygon's edges
+    pp = polys[ks][r_k]  # (R, P, 2)
+    py_, px_ = pp[..., 1], pp[..., 0]
+    qy, qx = np.roll(py_, -1, axis=1), np.roll(px_, -1, axis=1)
+    yy = r_y[:, None].astype(np.float64)
+    dy_e = qy - py_
+    cross = ((py_ - yy) * (qy - yy) <= 0) & (dy_e != 0)
+    xc = px_ + (yy - py_) * (qx - px_) / np.where(dy_e != 0, dy_e, 1.0)
+    xmin = np.where(cross, xc, np.inf).min(axis=1)
+    xmax = np.where(cross, xc, -np.inf).max(axis=1)
+    has = np.isfinite(xmin)
+    xa = np.clip(np.ceil(np.where(has, xmin, 0) - 1.0), 0, w).astype(np.int32)
+    xb = np.clip(np.floor(np.where(has, xmax, -2) + 1.0) + 1, 0, w).astype(np.int32)
+    r_w = np.maximum(xb - xa, 0) * has
+    keep = r_w > 0
+    r_k, r_y, xa, r_w = r_k[keep], r_y[keep], xa[keep], r_w[keep]
+    if r_w.size == 0:
+        return
+    r_start = np.cumsum(r_w, dtype=np.int64) - r_w
     n_pix = int(r_start[-1] + r_w[-1])
-    col = np.arange(n_pix, dtype=np.int32) - np.repeat(r_start, r_w)
-    px = np.repeat(x0[ks].astype(np.int32)[r_k], r_w) + col
+    col = (np.arange(n_pix, dtype=np.int64) - np.repeat(r_start, r_w)).astype(np.int32)
+    px = np.repeat(xa, r_w) + col
     py = np.repeat(r_y, r_w)
     pid = np.repeat(ks.astype(np.int32)[r_k], r_w)
     bz = buf.z.reshape(-1)
@@ -358,26 +427,12 @@ def rasterize(scene: Scene) -> _Buffers:
         prm = {"cx": c[:, 0], "cy": c[:, 1], "cz": c[:, 2], "r": r, "cc": (c * c).sum(1) - r * r}
         prm = {k: v.astype(f32) for k, v in prm.items()}
         prm["inst"] = np.array([s.inst for s in scene.spheres], dtype=np.int32)
-        _rasterize_ragged(buf, _boxes(buf, c[:, None, :], r), _sphere_kernel, prm)
+        _rasterize_ragged(buf, *_sphere_polys(buf, c, r), _sphere_kernel, prm)
     if scene.capsules:
         a = np.array([c.a for c in scene.capsules], dtype=np.float64)
         b = np.array([c.b for c in scene.capsules], dtype=np.float64)
         r = np.array([c.radius for c in scene.capsules], dtype=np.float64)
         inst = np.array([c.inst for c in scene.capsules], dtype=np.int32)
-        # split capsules whose projection is long and diagonal (their boxes waste pixels):
-        # optimal piece count for a strip of length l and width w is about l*sqrt(|cos sin|)/w
-        zz = np.maximum(np.minimum(a[:, 2], b[:, 2]), 0.05)
-        plen = np.hypot(a[:, 0] - b[:, 0], a[:, 1] - b[:, 1]) * scene.fx / zz
-        ang = np.arctan2(a[:, 1] - b[:, 1], a[:, 0] - b[:, 0])
-        wpx = 2.0 * r * scene.fx / zz + 3.0
-        n_diag = plen * np.sqrt(np.abs(np.sin(2 * ang)) / 2) / wpx
-        pieces = np.clip(np.ceil(n_diag), 1, 64).astype(np.int64)
-        rep = np.repeat(np.arange(len(r)), pieces)
-        first = np.repeat(np.cumsum(pieces) - pieces, pieces)
-        f0 = ((np.arange(rep.size) - first) / pieces[rep])[:, None]
-        f1 = f0 + 1.0 / pieces[rep][:, None]
-        a, b = a[rep] + f0 * (b[rep] - a[rep]), a[rep] + f1 * (b[rep] - a[rep])
-        r, inst = r[rep], inst[rep]
         ba = b - a
         baba = (ba * ba).sum(1)
         baoa = -(ba * a).sum(1)
@@ -386,7 +441,7 @@ def rasterize(scene: Scene) -> _Buffers:
                "qc": baba * (a * a).sum(1) - baoa * baoa - r * r * baba}  # fmt: skip
         prm = {k: v.astype(f32) for k, v in prm.items()}
         prm["inst"] = inst
-        _rasterize_ragged(buf, _boxes(buf, np.stack([a, b], axis=1), r), _capsule_kernel, prm)
+        _rasterize_ragged(buf, *_capsule_polys(buf, a, b, r), _capsule_kernel, prm)
     if scene.leaflets:
         lf = scene.leaflets
         o = np.array([x.origin for x in lf])
@@ -397,25 +452,25 @@ def rasterize(scene: Scene) -> _Buffers:
         W = np.array([x.half_width for x in lf])
         curl = np.array([x.curl for x in lf])
         droop = np.array([x.droop for x in lf])
-        # pieces along the midrib, each boxed with the widest outline it contains (tight boxes);
-        # the bend only shifts depth (s, v come from the flat plane), so it needs no margin
-        edges = np.array([0.0, 0.12, 0.3, 0.5, 0.7, 1.0])
-        ss = np.clip(np.linspace(edges[:-1], edges[1:], 33).T, 0, 1)
-        widest = (4.1 * ss * (1 - ss) * (1.25 - ss)).max(axis=1) + 0.01
-        npc, nl = len(edges) - 1, len(lf)
-        s0, s1 = np.repeat(edges[:-1], nl), np.repeat(edges[1:], nl)
-        serr = np.tile(np.array([x.serration for x in lf]), npc)
-        half = np.repeat(widest, nl) * (1.0 + serr)
-        o, eu, ev, n = (np.tile(x, (npc, 1)) for x in (o, eu, ev, n))
-        L, W, curl, droop = (np.tile(x, npc) for x in (L, W, curl, droop))
-        corners = np.stack(
-            [
-                o + a_[:, None] * L[:, None] * eu + b_ * (half * W)[:, None] * ev
-                for a_ in (s0, s1)
-                for b_ in (-1, 1)
-            ],
-            axis=1,
+        # polygon: the outline (grown by the serration) sampled along the midrib, both sides;
+        # the bend only shifts depth (s, v come from the flat plane), so it needs no margin.
+        # Chords cut the concave part of the outline by < 0.025 W: covered by the +0.02 W and
+        # the serration growth.
+        npc = 1
+        serr = np.array([x.serration for x in lf])
+        s_smp = np.array(
+            [0.0, 0.03, 0.08, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.93, 1.0]
         )
+        f_smp = 4.1 * s_smp * (1 - s_smp) * (1.25 - s_smp) + 0.02
+        side = f_smp[None, :] * (1.0 + serr)[:, None] * W[:, None]  # (K, S) metres
+        along = s_smp[None, :] * L[:, None]
+        right = o[:, None] + along[..., None] * eu[:, None] + side[..., None] * ev[:, None]
+        left = o[:, None] + along[..., None] * eu[:, None] - side[..., None] * ev[:, None]
+        outline = np.concatenate([right, left[:, ::-1]], axis=1)  # (K, 2S, 3)
+        u, v, front = _project_px(buf, outline)
+        polys = np.stack([u, v], axis=-1)
+        ok = front.all(axis=1)
+        s0, s1 = np.zeros(len(lf)), np.ones(len(lf))
         prm = {"nx": n[:, 0], "ny": n[:, 1], "nz": n[:, 2], "no": (n * o).sum(1),
                "sux": eu[:, 0] / L, "suy": eu[:, 1] / L, "suz": eu[:, 2] / L,
                "so": (o * eu).sum(1) / L, "svx": ev[:, 0] / W, "svy": ev[:, 1] / W,
@@ -426,7 +481,7 @@ def rasterize(scene: Scene) -> _Buffers:
                "phase": np.tile(np.array([x.phase for x in lf]), npc)}  # fmt: skip
         prm = {k: v.astype(f32) for k, v in prm.items()}
         prm["inst"] = np.tile(np.array([x.inst for x in lf], dtype=np.int32), npc)
-        _rasterize_ragged(buf, _boxes(buf, corners, np.zeros(len(o))), _leaflet_kernel, prm)
+        _rasterize_ragged(buf, polys, ok, _leaflet_kernel, prm)
     return buf
 
 
