@@ -143,12 +143,12 @@ class HarvestPerception:
                 frame = RGBDFrame(frame.color, frame.depth, rig, frame.frame_id)
             frame = frame.registered()
             depth = frame.depth
+            h, w = frame.shape
+            x = np.empty((h, w, self.channels), np.uint8)
+            x[..., :3] = frame.color[..., ::-1]  # R, G, B -> B, G, R as the dataloader reads
             if self.channels == 4:
-                d8 = encode_depth(depth, self.config.near_mm, self.config.far_mm)
-                x = np.concatenate([frame.color[..., ::-1], d8[..., None]], axis=2)
-            else:
-                x = frame.color[..., ::-1]
-            return np.ascontiguousarray(x), depth, rig
+                x[..., 3] = encode_depth(depth, self.config.near_mm, self.config.far_mm)
+            return x, depth, rig
         arr = np.asarray(frame)
         if arr.ndim != 3 or arr.shape[2] not in (3, 4) or arr.dtype != np.uint8:
             raise ShapeError(
