@@ -65,12 +65,16 @@ def measure_writer(n: int = 10) -> float:
 
 def main() -> None:
     _single_core()
+    load0 = os.getloadavg()[0]
     r = measure()
     w = measure_writer()
+    load1 = os.getloadavg()[0]
     lines = [
         f"Machine: {machine()}. OpenCV threads: 1. Command: `make bench` (or "
         "`python -m benchmarks synth`). CPU time per frame (process time, one core), mean of "
-        f"{N_FRAMES} frames of the default `SynthParams` at 640x480.",
+        f"{N_FRAMES} frames of the default `SynthParams` at 640x480. Load average during the "
+        f"run: {load0:.1f} -> {load1:.1f} (other jobs share the cores; an idle machine is "
+        "faster).",
         "",
         "| stage | ms / frame |",
         "|---|---|",
