@@ -105,6 +105,7 @@ def test_plugin_names_do_not_shadow_ultralytics_layers():
 
 
 def test_restricted_loading_api_still_exists():
+    pickpoint.models.ensure_registered()
     assert hasattr(tasks, "_SafeLoad") and hasattr(tasks._SafeLoad, "loading")
     assert hasattr(torch.serialization, "add_safe_globals")
     assert "safe_only" in inspect.signature(tasks.torch_safe_load).parameters
