@@ -187,8 +187,8 @@ def ground_truth(frame: SynthFrame, split: str, seed: int, index: int) -> dict[s
     }
 
 
-def _imwrite(path: Path, img: np.ndarray) -> None:
-    if not cv2.imwrite(str(path), img):
+def _imwrite(path: Path, img: np.ndarray, level: int = 1) -> None:
+    if not cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, level]):
         raise FileFormatError(f"{path}: OpenCV could not write the image")
 
 
@@ -239,7 +239,6 @@ def contact_sheet(frames: Sequence[SynthFrame], tile_w: int = 320, cols: int = 2
     while len(tiles) % cols:
         tiles.append(np.zeros_like(tiles[0]))
     rows = [np.concatenate(tiles[i : i + cols], axis=1) for i in range(0, len(tiles), cols)]
-    sep = np.full((rows[0].shape[0], 0, 3), 0, np.uint8)  # noqa: F841 - kept simple
     return np.concatenate(rows, axis=0)
 
 
@@ -377,7 +376,7 @@ def write_dataset(
             doc = coco_fmt.to_coco(coco_images[s], CLASS_NAMES, KPT_NAMES)
             (out / "annotations" / f"{s}.json").write_text(json.dumps(doc), encoding="utf-8")
     if sheet and sheet_list:
-        _imwrite(out / "contact_sheet.png", contact_sheet(sheet_list)[..., ::-1])
+        _imwrite(out / "contact_sheet.png", contact_sheet(sheet_list)[..., ::-1], level=9)
     stats.seconds = time.perf_counter() - t0
     meta = {
         "generator": "pickpoint.data.synth",
