@@ -68,7 +68,7 @@ def test_data_yaml_round_trip_and_errors(tmp_path) -> None:
     p = yolo_pose.write_data_yaml(tmp_path / "data.yaml", NAMES, (1, 3), [0])
     d = yolo_pose.read_data_yaml(p)
     assert d["names"] == NAMES and d["kpt_shape"] == (1, 3) and d["channels"] == 4
-    assert d["path"] == "." and d["train"] == "images/train" and d["flip_idx"] == [0]
+    assert "path" not in d and d["train"] == "images/train" and d["flip_idx"] == [0]
     with pytest.raises(ConfigError, match="flip_idx"):
         yolo_pose.write_data_yaml(tmp_path / "x.yaml", NAMES, (2, 3), [0, 0])
     (tmp_path / "bad.yaml").write_text("names: []\n")

@@ -36,7 +36,7 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_layout_and_data_yaml(dataset: Path) -> None:
     data = yaml.safe_load((dataset / "data.yaml").read_text())
-    assert data["path"] == "." and data["channels"] == 4
+    assert "path" not in data and data["channels"] == 4  # resolved against the yaml's folder
     assert data["kpt_shape"] == [1, 3] and data["flip_idx"] == [0]
     assert data["names"] == {0: "pickable", 1: "non-pickable"}
     assert {data[s] for s in ("train", "val", "test")} == {
@@ -155,3 +155,24 @@ def test_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
         == 2
     )
     assert "unknown field" in capsys.readouterr().err
+
+
+def test_ultralytics_accepts_the_dataset(dataset: Path, tmp_path: Path, monkeypatch) -> None:  # noqa: ANN001
+    """The hook with Ultralytics: its own dataset check and label verifier read our files."""
+    from ultralytics.data.utils import check_det_dataset, verify_image_label
+
+    monkeypatch.chdir(tmp_path)  # paths must not depend on the working directory
+    data = check_det_dataset(str(dataset / "data.yaml"))
+    assert Path(data["train"]) == (dataset / "images" / "train").resolve()
+    assert data["channels"] == 4 and data["kpt_shape"] == [1, 3] and data["nc"] == 2
+    n_ok = 0
+    for png in sorted((dataset / "images").rglob("*.png")):
+        lab = dataset / "labels" / png.parent.name / f"{png.stem}.txt"
+        out = verify_image_label((str(png), str(lab), "", True, 2, 1, 3, False))
+        assert out[0] is not None, out[-1]  # not corrupt
+        lb, kpts = out[1], out[4]
+        ours = np.loadtxt(lab, ndmin=2)
+        np.testing.assert_allclose(lb, ours[:, :5], atol=1e-6)
+        np.testing.assert_allclose(kpts.reshape(len(ours), 3), ours[:, 5:], atol=1e-6)
+        n_ok += 1
+    assert n_ok == 4

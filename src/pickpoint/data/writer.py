@@ -3,8 +3,8 @@
 Layout (all paths relative; see docs/data.md)::
 
     OUT/
-      data.yaml                       path: ., train/val/test: images/<split>, channels: 4,
-                                      kpt_shape: [1, 3], flip_idx: [0], names
+      data.yaml                       train/val/test: images/<split> (no `path` key: relative to
+                                      the yaml), channels: 4, kpt_shape: [1, 3], flip_idx, names
       images/<split>/<name>.png       RGBA PNG = R, G, B, encoded depth (pickpoint.rgbd)
       labels/<split>/<name>.txt       class cx cy w h px py v
       raw/rig.yaml                    camera rig (identity: depth registered to colour)

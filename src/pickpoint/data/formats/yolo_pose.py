@@ -115,14 +115,20 @@ def write_data_yaml(
     splits: Sequence[str] = ("train", "val", "test"),
     extra: dict[str, Any] | None = None,
 ) -> Path:
-    """Write ``data.yaml`` with relative paths only (``path: .`` = the yaml's own folder)."""
+    """Write ``data.yaml`` with relative paths only.
+
+    There is deliberately no ``path`` key: Ultralytics then resolves ``train``/``val``/``test``
+    against the yaml's own folder, so the dataset can be moved. (``path: .`` would mean the
+    *current working directory* to Ultralytics, and a relative ``path`` that does not exist is
+    taken relative to its global ``datasets_dir``.)
+    """
     import yaml
 
     k = int(kpt_shape[0])
     flip = list(range(k)) if flip_idx is None else [int(i) for i in flip_idx]
     if sorted(flip) != list(range(k)):
         raise ConfigError(f"flip_idx {flip} is not a permutation of the {k} keypoints")
-    data: dict[str, Any] = {"path": "."}
+    data: dict[str, Any] = {}
     for s in splits:
         data[s] = f"images/{s}"
     data.update(
