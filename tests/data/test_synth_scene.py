@@ -270,3 +270,16 @@ def test_capsule_silhouette_is_exact() -> None:
     exact = _exact_hits(scene, dist2)
     assert buf_inst.sum() > 500
     assert (got != exact).sum() <= 0.01 * exact.sum()
+
+
+def test_rle_from_box_equals_full_rle(rng: np.random.Generator) -> None:
+    from pickpoint.data.synth.labels import rle_encode_box
+
+    for _ in range(30):
+        h, w = rng.integers(5, 40, 2)
+        full = np.zeros((h, w), bool)
+        x0, y0 = rng.integers(0, w), rng.integers(0, h)
+        x1, y1 = rng.integers(x0 + 1, w + 1), rng.integers(y0 + 1, h + 1)
+        full[y0:y1, x0:x1] = rng.random((y1 - y0, x1 - x0)) < 0.6
+        assert rle_encode_box(full[y0:y1, x0:x1], x0, y0, h, w) == rle_encode(full)
+        np.testing.assert_array_equal(rle_decode(rle_encode(full)), full)

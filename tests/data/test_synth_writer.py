@@ -176,3 +176,23 @@ def test_ultralytics_accepts_the_dataset(dataset: Path, tmp_path: Path, monkeypa
         np.testing.assert_allclose(kpts.reshape(len(ours), 3), ours[:, 5:], atol=1e-6)
         n_ok += 1
     assert n_ok == 4
+
+
+def test_ground_truth_masks_match_instance_png(dataset: Path) -> None:
+    import cv2
+
+    from pickpoint.data.synth import rle_decode
+
+    gt_path = sorted((dataset / "raw").glob("*.json"))[0]
+    gt = json.loads(gt_path.read_text())
+    inst = cv2.imread(str(dataset / "raw" / gt["instances_png"]), cv2.IMREAD_UNCHANGED)
+    assert inst.dtype == np.uint16
+    checked = 0
+    for f in gt["fruits"]:
+        if "mask_rle" in f:
+            mask = rle_decode(f["mask_rle"])
+            np.testing.assert_array_equal(mask, inst == f["instance"])
+            assert mask.sum() == f["visible_px"]
+            assert gt["instances"]["kind"][f["instance"]] == "fruit"
+            checked += 1
+    assert checked > 5

@@ -35,7 +35,8 @@ import numpy as np
 from pickpoint.data.augment import Sample, augment_x5, augment_x7
 from pickpoint.data.formats.common import ImageAnn, ObjectAnn
 from pickpoint.data.split import SPLITS, split_sources
-from pickpoint.data.synth import CLASS_NAMES, SceneGenerator, SynthFrame, SynthParams, rle_encode
+from pickpoint.data.synth import CLASS_NAMES, SceneGenerator, SynthFrame, SynthParams
+from pickpoint.data.synth.labels import rle_encode_box
 from pickpoint.data.synth.scene import KIND_NAMES
 from pickpoint.errors import ConfigError, FileFormatError
 
@@ -145,7 +146,9 @@ def ground_truth(frame: SynthFrame, split: str, seed: int, index: int) -> dict[s
             "visible_fraction": _r(f.visible_fraction, 4),
         }
         if f.box_xyxy is not None and f.visible_px > 0:
-            entry["mask_rle"] = rle_encode(inst == f.inst)
+            x0, y0, x1, y1 = (int(v) for v in f.box_xyxy)
+            crop = inst[y0:y1, x0:x1] == f.inst
+            entry["mask_rle"] = rle_encode_box(crop, x0, y0, *inst.shape)
         fruits.append(entry)
     light = frame.scene.lighting
     return {

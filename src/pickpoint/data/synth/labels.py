@@ -196,6 +196,28 @@ def rle_encode(mask: np.ndarray) -> dict[str, Any]:
     return {"size": [int(h), int(w)], "counts": [int(c) for c in counts]}
 
 
+def rle_encode_box(crop: np.ndarray, x0: int, y0: int, height: int, width: int) -> dict[str, Any]:
+    """COCO RLE of a full ``height`` x ``width`` mask that is zero outside ``crop``.
+
+    ``crop`` is the mask inside the box whose top-left pixel is ``(x0, y0)``; equal to
+    ``rle_encode(full_mask)`` at a fraction of the cost (only the box's columns are scanned).
+    """
+    bh, bw = crop.shape
+    cols = np.zeros((bw, height), dtype=bool)  # column-major: one row per image column
+    cols[:, y0 : y0 + bh] = np.asarray(crop, dtype=bool).T
+    flat = cols.reshape(-1)
+    change = np.flatnonzero(flat[1:] != flat[:-1]) + 1
+    counts = np.diff(np.concatenate([[0], change, [flat.size]])).tolist()
+    if flat.size and flat[0]:
+        counts = [0, *counts]
+    counts[0] += x0 * height  # all-zero columns before the box
+    if len(counts) % 2 == 1:  # ends with zeros: extend them
+        counts[-1] += (width - x0 - bw) * height
+    elif width - x0 - bw > 0:
+        counts.append((width - x0 - bw) * height)
+    return {"size": [int(height), int(width)], "counts": [int(c) for c in counts]}
+
+
 def rle_decode(rle: dict[str, Any]) -> np.ndarray:
     """Inverse of :func:`rle_encode`."""
     h, w = rle["size"]

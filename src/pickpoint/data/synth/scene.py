@@ -387,9 +387,15 @@ class Scene:
         )
 
     def lookup_tables(self) -> dict[str, np.ndarray]:
-        """Per-instance arrays: kind, row, bunch, fruit, albedo (n, 3), specular, shininess."""
+        """Per-instance arrays: kind, row, bunch, fruit, albedo (n, 3), specular, shininess.
+
+        Cached until the number of instances changes (instances are only ever appended).
+        """
+        cached = self.__dict__.get("_lut")
+        if cached is not None and cached[0] == len(self.instances):
+            return cached[1]
         ins = self.instances
-        return {
+        lut = {
             "kind": np.array([i.kind for i in ins], dtype=np.int32),
             "row": np.array([i.row for i in ins], dtype=np.int32),
             "bunch": np.array([i.bunch for i in ins], dtype=np.int32),
@@ -399,6 +405,8 @@ class Scene:
             "shininess": np.array([i.material.shininess for i in ins], dtype=np.float32),
             "texture": np.array([i.material.texture for i in ins], dtype=np.int32),
         }
+        self.__dict__["_lut"] = (len(ins), lut)
+        return lut
 
 
 def polyline_points(poly: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -429,15 +437,23 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
+_BEZIER_W: dict[int, np.ndarray] = {}
+
+
 def _bezier(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, n: int) -> np.ndarray:
-    t = np.linspace(0.0, 1.0, n)[:, None]
-    return (1 - t) ** 2 * p0 + 2 * (1 - t) * t * p1 + t**2 * p2
+    """``n`` points of the quadratic Bezier curve p0 -> p2 with control point p1."""
+    w = _BEZIER_W.get(n)
+    if w is None:
+        t = np.linspace(0.0, 1.0, n)
+        w = _BEZIER_W[n] = np.stack([(1 - t) ** 2, 2 * (1 - t) * t, t**2], axis=1)
+    return w @ np.stack([p0, p1, p2])
 
 
 def add_tube(scene: Scene, poly: np.ndarray, radius: float, inst: int) -> None:
     """A chain of capsules along polyline ``poly`` ``(N, 3)``, all with instance ``inst``."""
-    for a, b in zip(poly[:-1], poly[1:], strict=True):
-        scene.capsules.append(Capsule(inst, a.copy(), b.copy(), float(radius)))
+    poly = np.array(poly, dtype=np.float64)  # own copy: the capsules keep row views of it
+    r = float(radius)
+    scene.capsules.extend(Capsule(inst, poly[i], poly[i + 1], r) for i in range(len(poly) - 1))
 
 
 def add_stem(
