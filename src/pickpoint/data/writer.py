@@ -25,6 +25,7 @@ import json
 import sys
 import time
 from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -323,14 +324,20 @@ def write_dataset(
     bar = Progress(n, "synth", enabled=progress)
     t0 = time.perf_counter()
     flip_idx = [0]
+    pool = ThreadPoolExecutor(max_workers=1)
+    jobs: list[Future] = []
     for i, fid in enumerate(ids):
         frame = gen.frame(i)
         split = split_of[fid]
         ann = frame_annotation(frame, occluded_visibility)
         # raw ground truth
-        _imwrite(raw / f"{fid}_color.png", frame.color[..., ::-1])
-        _imwrite(raw / f"{fid}_depth.png", frame.depth_mm)
-        _imwrite(raw / f"{fid}_instances.png", frame.instances.astype(np.uint16))
+        # PNG encoding runs in a background thread (OpenCV releases the GIL) while the next
+        # frame renders; file contents do not depend on the order, so bytes stay identical
+        jobs.append(pool.submit(_imwrite, raw / f"{fid}_color.png", frame.color[..., ::-1].copy()))
+        jobs.append(pool.submit(_imwrite, raw / f"{fid}_depth.png", frame.depth_mm))
+        jobs.append(
+            pool.submit(_imwrite, raw / f"{fid}_instances.png", frame.instances.astype(np.uint16))
+        )
         gt = ground_truth(frame, split, seed, i)
         (raw / f"{fid}.json").write_text(json.dumps(gt, separators=(",", ":")), encoding="utf-8")
         # training images (+ augmented copies, which stay in the source's split)
@@ -346,7 +353,7 @@ def write_dataset(
             name = fid if suffix == "orig" else f"{fid}_{suffix}"
             a = ImageAnn(f"images/{split}/{name}.png", s.ann.width, s.ann.height, s.ann.objects)
             fused = fuse_rgbd(RGBDFrame(s.color, s.depth, frame_id=name))
-            write_rgbd_png(out / "images" / split / f"{name}.png", fused)
+            jobs.append(pool.submit(write_rgbd_png, out / "images" / split / f"{name}.png", fused))
             write_labels(out / "labels" / split / f"{name}.txt", a)
             coco_images[split].append(a)
             stats.images += 1
@@ -372,6 +379,13 @@ def write_dataset(
         if sheet and len(sheet_list) < sheet_frames:
             sheet_list.append(frame)
         bar.update()
+        if len(jobs) > 16:  # bound memory; surface errors early
+            for j in jobs:
+                j.result()
+            jobs = []
+    for j in jobs:
+        j.result()
+    pool.shutdown()
     write_data_yaml(out / "data.yaml", CLASS_NAMES, (1, 3), flip_idx, channels=4)
     if coco:
         (out / "annotations").mkdir(exist_ok=True)
