@@ -26,31 +26,38 @@ def _single_core() -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
-def measure(n: int = N_FRAMES, width: int = 640, height: int = 480) -> dict[str, float]:
+def measure(n: int = N_FRAMES, width: int = 640, height: int = 480, passes: int = 3) -> dict:
+    """Mean over ``n`` frames of the per-frame minimum over ``passes`` passes (ms per stage).
+
+    The minimum over repeated runs of the same frame is the usual estimate of the uncontended
+    cost on a shared machine; the mean of the first pass is reported as ``frame_first``.
+    """
     from pickpoint.data.synth import SynthParams, generate_scene, make_labels
 
     render_mod = importlib.import_module("pickpoint.data.synth.render")
     params = SynthParams(width=width, height=height)
     generate_scene(params, np.random.default_rng(0))  # warm-up (imports, caches)
-    t = {"scene": 0.0, "raster": 0.0, "render": 0.0, "labels": 0.0}
-    for i in range(n):
-        rng = np.random.default_rng([0, i])
-        t0 = time.process_time()
-        scene = generate_scene(params, rng)
-        t1 = time.process_time()
-        render_mod.rasterize(scene)
-        t2 = time.process_time()
-        out = render_mod.render(scene, params, rng)  # rasterises again, then shades
-        t3 = time.process_time()
-        make_labels(scene, out, params)
-        t4 = time.process_time()
-        t["scene"] += t1 - t0
-        t["raster"] += t2 - t1
-        t["render"] += t3 - t2
-        t["labels"] += t4 - t3
-    res = {k: v / n * 1000 for k, v in t.items()}
+    stages = ("scene", "raster", "render", "labels")
+    t = np.full((passes, n, len(stages)), np.inf)
+    for rep in range(passes):
+        for i in range(n):
+            rng = np.random.default_rng([0, i])
+            t0 = time.process_time()
+            scene = generate_scene(params, rng)
+            t1 = time.process_time()
+            render_mod.rasterize(scene)
+            t2 = time.process_time()
+            out = render_mod.render(scene, params, rng)  # rasterises again, then shades
+            t3 = time.process_time()
+            make_labels(scene, out, params)
+            t4 = time.process_time()
+            t[rep, i] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3)
+    best = t.min(axis=0).mean(axis=0) * 1000
+    res = dict(zip(stages, best.tolist(), strict=True))
     res["frame"] = res["scene"] + res["render"] + res["labels"]
     res["fps"] = 1000.0 / res["frame"]
+    first = t[0].mean(axis=0) * 1000
+    res["frame_first"] = float(first[0] + first[2] + first[3])
     return res
 
 
@@ -71,10 +78,11 @@ def main() -> None:
     load1 = os.getloadavg()[0]
     lines = [
         f"Machine: {machine()}. OpenCV threads: 1. Command: `make bench` (or "
-        "`python -m benchmarks synth`). CPU time per frame (process time, one core), mean of "
-        f"{N_FRAMES} frames of the default `SynthParams` at 640x480. Load average during the "
-        f"run: {load0:.1f} -> {load1:.1f} (other jobs share the cores; an idle machine is "
-        "faster).",
+        "`python -m benchmarks synth`). CPU time per frame (process time, one core) of the "
+        f"default `SynthParams` at 640x480: for each of {N_FRAMES} frames the minimum over 3 "
+        "passes, then the mean. Load average during the run: "
+        f"{load0:.1f} -> {load1:.1f} (other jobs shared the 2 cores; the mean of the first "
+        f"pass alone was {r['frame_first']:.1f} ms / frame).",
         "",
         "| stage | ms / frame |",
         "|---|---|",

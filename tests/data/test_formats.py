@@ -6,6 +6,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pickpoint.data.formats import ImageAnn, ObjectAnn, coco, labelme, voc, yolo_pose
 from pickpoint.data.formats.common import label_to_pixel, pixel_to_label
@@ -256,3 +258,33 @@ def test_object_ann_shape_checks_and_pixel_convention() -> None:
     with pytest.raises(ShapeError, match="box"):
         ObjectAnn(0, (0, 0, 1), np.zeros((1, 3)))
     assert pixel_to_label(0.0) == 0.5 and label_to_pixel(0.5) == 0.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    w=st.integers(16, 4096),
+    h=st.integers(16, 4096),
+    boxes=st.lists(
+        st.tuples(st.floats(0, 0.98), st.floats(0, 0.98), st.floats(0.01, 1), st.floats(0.01, 1),
+                  st.floats(0, 1), st.floats(0, 1), st.sampled_from([0, 1, 2]), st.integers(0, 1)),
+        max_size=6,
+    ),
+)  # fmt: skip
+def test_yolo_coco_labelme_round_trips_property(w: int, h: int, boxes: list) -> None:
+    objs = []
+    for x0, y0, fw, fh, kx, ky, v, cls in boxes:
+        bx0, by0 = x0 * w, y0 * h
+        bx1, by1 = bx0 + fw * (w - bx0), by0 + fh * (h - by0)
+        kp = [[bx0 + kx * (bx1 - bx0), by0 + ky * (by1 - by0), float(v)]] if v else [[0, 0, 0]]
+        objs.append(ObjectAnn(cls, (bx0, by0, bx1, by1), np.array(kp, dtype=float)))
+    ann = ImageAnn("x.png", w, h, objs)
+    text = yolo_pose.format_labels(ann)
+    back = [yolo_pose.parse_line(line, w, h, (1, 3)) for line in text.splitlines()]
+    tol = 1e-6 * max(w, h) + 1e-9
+    for a, b in zip(objs, back, strict=True):
+        assert a.cls == b.cls
+        np.testing.assert_allclose(a.box, b.box, atol=tol)
+        np.testing.assert_allclose(a.keypoints, b.keypoints, atol=tol)
+    images, _, _ = coco.from_coco(coco.to_coco([ann], NAMES, KPTS))
+    _same(images[0], ann, atol=1e-9)
+    _same(labelme.from_labelme(labelme.to_labelme(ann, NAMES, KPTS), NAMES, KPTS), ann, atol=1e-9)
