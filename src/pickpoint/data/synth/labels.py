@@ -143,7 +143,8 @@ def make_labels(scene: Scene, out: RenderOutput, params: SynthParams) -> FrameLa
         visible = False
         if inside.all():
             owners = inst[suv[:, 1], suv[:, 0]]
-            visible = bool(np.isin(owners, b.peduncle_ids).all())
+            ped = set(b.peduncle_ids)
+            visible = all(int(o) in ped for o in owners)
         cls = PICKABLE if visible else NON_PICKABLE
         frac = float(min(fruit_bunch_px[b.index] / max(fruit_bunch_area[b.index], 1e-9), 1.0))
         vis_px = int(bunch_px[b.index + 1])

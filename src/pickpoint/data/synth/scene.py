@@ -440,6 +440,20 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 _BEZIER_W: dict[int, np.ndarray] = {}
 
 
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (N, 3) arrays (np.cross has a large per-call overhead)."""
+    a = np.broadcast_to(a, np.broadcast_shapes(np.shape(a), np.shape(b)))
+    b = np.broadcast_to(b, a.shape)
+    return np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
+
+
 def _bezier(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, n: int) -> np.ndarray:
     """``n`` points of the quadratic Bezier curve p0 -> p2 with control point p1."""
     w = _BEZIER_W.get(n)
@@ -655,13 +669,30 @@ def add_leaf(
     mix = rng.uniform(0.3, 0.9, n_leaflets)
     faces = face + rng.normal(0, 0.25, (n_leaflets, 3))
     lengths = rng.uniform(*params.leaflet_length_m, n_leaflets)
+    widths = lengths * rng.uniform(0.22, 0.32, n_leaflets)
+    curl = rng.uniform(-12, 12, n_leaflets)
+    droop = rng.uniform(-3, 3, n_leaflets)
+    serr = rng.uniform(0.03, 0.1, n_leaflets)
+    phase = rng.uniform(0, 2 * np.pi, n_leaflets)
+    # leaflet directions, vectorised: pairs point sideways (alternating) and forwards
+    sgn = np.where(k % 2 == 0, 1.0, -1.0)[:, None]
+    sideways = _cross_rows(face, axes)
+    sideways /= np.maximum(np.linalg.norm(sideways, axis=1, keepdims=True), 1e-12)
+    d = np.where((k == n_leaflets - 1)[:, None], axes, sgn * sideways + axes * mix[:, None])
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    e_u = d + jit
+    e_u /= np.maximum(np.linalg.norm(e_u, axis=1, keepdims=True), 1e-12)
+    e_v = _cross_rows(faces, e_u)
+    nv = np.linalg.norm(e_v, axis=1, keepdims=True)
+    fallback = _cross_rows(np.array([0.0, 0.0, -1.0]), e_u)
+    e_v = np.where(nv > 1e-6, e_v / np.maximum(nv, 1e-12), fallback)
+    e_v /= np.maximum(np.linalg.norm(e_v, axis=1, keepdims=True), 1e-12)
     for i in range(n_leaflets):
-        if i == n_leaflets - 1:
-            d = axes[i]
-        else:
-            sgn = 1.0 if i % 2 == 0 else -1.0
-            d = sgn * _unit(_cross(face, axes[i])) + axes[i] * mix[i]
-        add_leaflet(scene, rng, bases[i], _unit(_unit(d) + jit[i]), faces[i], lengths[i], inst)
+        scene.leaflets.append(
+            Leaflet(inst, bases[i], e_u[i], e_v[i], float(lengths[i]), float(widths[i]),
+                    curl=float(curl[i]), droop=float(droop[i]), serration=float(serr[i]),
+                    phase=float(phase[i]))
+        )  # fmt: skip
 
 
 def add_covering_leaf(
