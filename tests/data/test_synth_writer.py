@@ -100,7 +100,9 @@ def test_coco_and_labelme_match_yolo(dataset: Path) -> None:
 def test_determinism_same_seed_same_bytes(tmp_path: Path, dataset: Path) -> None:
     a, b = tmp_path / "a", tmp_path / "b"
     assert main(["synth", "--out", str(a), *ARGS]) == 0
-    assert main(["synth", "--out", str(b), *ARGS]) == 0
+    assert main(["synth", "--out", str(b), "--n", "6", *ARGS[2:]]) == 0
+    assert main(["synth", "--out", str(b), *ARGS]) == 2  # not empty
+    assert main(["synth", "--out", str(b), *ARGS, "--overwrite"]) == 0  # stale frames removed
     ha, hb = _hash_tree(a), _hash_tree(b)
     assert ha == hb and len(ha) > 20
     ref = {k: v for k, v in _hash_tree(dataset).items() if k in ha}

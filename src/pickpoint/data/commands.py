@@ -51,6 +51,7 @@ def _synth(args: argparse.Namespace) -> int:
         augment=args.augment,
         occluded_visibility=args.occluded_visibility,
         progress=not args.quiet,
+        overwrite=args.overwrite,
     )
     d = stats.to_dict()
     print(
@@ -109,6 +110,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--labelme", action="store_true", help="also write LabelMe JSON per frame")
     p.add_argument("--contact-sheet", action="store_true", help="write contact_sheet.png")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the outputs of an earlier run in --out (else --out must be empty)",
+    )
     p.set_defaults(func=_synth)
 
     c = subparsers.add_parser(

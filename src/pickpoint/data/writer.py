@@ -276,6 +276,31 @@ class DatasetStats:
         }
 
 
+_OUTPUTS = ("images", "labels", "raw", "annotations", "labelme", "data.yaml", "synth.yaml",
+            "contact_sheet.png")  # fmt: skip
+
+
+def _prepare_out(out: Path, overwrite: bool) -> None:
+    """Refuse a non-empty output folder (stale frames of an earlier run would mix in), or, with
+    ``overwrite``, remove only what a previous ``pickpoint synth`` wrote there."""
+    import shutil
+
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"synth: --out {out} exists and is not a folder")
+    if not out.exists() or not any(out.iterdir()):
+        return
+    if not overwrite:
+        raise ConfigError(
+            f"synth: --out {out} is not empty; choose a new folder or pass --overwrite"
+        )
+    for name in _OUTPUTS:
+        p = out / name
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+
+
 def write_dataset(
     out: str | Path,
     n: int,
@@ -289,6 +314,7 @@ def write_dataset(
     occluded_visibility: int = 0,
     progress: bool = True,
     sheet_frames: int = 6,
+    overwrite: bool = False,
 ) -> DatasetStats:
     """Generate ``n`` frames into ``out`` (see the module docstring for the layout)."""
     import yaml
@@ -308,6 +334,7 @@ def write_dataset(
         )
     params = params or SynthParams()
     out = Path(out)
+    _prepare_out(out, overwrite)
     gen = SceneGenerator(params, seed)
     ids = [gen.frame_id(i) for i in range(n)]
     split_of = split_sources(ids, ratios, seed)
