@@ -5,18 +5,40 @@ AP, error histogram, share within 40 px), seed 002 §2.2.6 (mAP, recall, accurac
 §3.2-3.3 (ARI, mIoU, fwIoU).
 """
 
-from pickpoint.eval.coco import IOU_THRESHOLDS, APResult, average_precision, box_iou, oks
-from pickpoint.eval.efficiency import (
-    Complexity,
-    Latency,
-    complexity,
-    measure_latency,
-    weight_size_mb,
-)
-from pickpoint.eval.instances import Instances
-from pickpoint.eval.matching import DetectionCounts, Match, detection_counts, match_instances
-from pickpoint.eval.points import HIST_EDGES_PX, PointErrors, point_errors
-from pickpoint.eval.segmentation import clustering_ari, segmentation_iou
+import importlib
+from typing import Any
+
+#: Public name -> defining submodule, imported on first access (PEP 562) so that the CLI's
+#: ``pickpoint.eval.commands`` registration does not pay for scikit-learn and SciPy.
+_LAZY = {
+    "IOU_THRESHOLDS": "coco",
+    "APResult": "coco",
+    "average_precision": "coco",
+    "box_iou": "coco",
+    "oks": "coco",
+    "Complexity": "efficiency",
+    "Latency": "efficiency",
+    "complexity": "efficiency",
+    "measure_latency": "efficiency",
+    "weight_size_mb": "efficiency",
+    "Instances": "instances",
+    "DetectionCounts": "matching",
+    "Match": "matching",
+    "detection_counts": "matching",
+    "match_instances": "matching",
+    "HIST_EDGES_PX": "points",
+    "PointErrors": "points",
+    "point_errors": "points",
+    "clustering_ari": "segmentation",
+    "segmentation_iou": "segmentation",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"pickpoint.eval.{_LAZY[name]}"), name)
+    raise AttributeError(f"module 'pickpoint.eval' has no attribute {name!r}")
+
 
 __all__ = [
     "APResult",

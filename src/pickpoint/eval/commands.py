@@ -52,10 +52,12 @@ def _cmd(args: argparse.Namespace) -> int:
         for r in rows:  # fail before hours of training, not after
             build_model(r.model, r.channels, out / "cfg")
         title = "Model comparison (seed 000 Table 2 layout)"
+    import yaml
+
     extra = {}
     for item in args.set or []:
         k, _, v = item.partition("=")
-        extra[k] = v
+        extra[k] = yaml.safe_load(v)  # "0.5" -> 0.5, "True" -> True, as on Ultralytics' CLI
     settings = RunSettings(args.epochs, args.imgsz, args.batch, args.workers, args.device, extra)
     records = run_rows(rows, args.data, out, settings, args.seeds)
     write_tables(records, out, title)

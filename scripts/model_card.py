@@ -1,0 +1,175 @@
+"""Score the shipped default model on a held-out synthetic set and write docs/model-card.md.
+
+    python scripts/model_card.py src/pickpoint/weights/starbl-yolo-synth.pt \\
+        --heldout-seed 1 --frames 100 --train-run runs/train/default-s0
+
+Two views of the same held-out frames (generator seed 1, never seen in training):
+1. the whole pipeline (``HarvestPerception``) against the generator's exact ground truth:
+   pickable-bunch precision / recall (IoU >= 0.5, conf 0.25), picking-point error in px and the
+   3D error in mm of the pipeline's own back-projected point;
+2. pickpoint's COCO metrics of the model on the 4-channel images (seed 000 Table 1 columns).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("weights")
+    ap.add_argument("--heldout-seed", type=int, default=1)
+    ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--train-run", default="runs/train/default-s0")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "model-card.md"))
+    ap.add_argument("--json", default=str(ROOT / "docs" / "results" / "default-model.json"))
+    args = ap.parse_args()
+
+    from pickpoint.data.synth import SceneGenerator
+    from pickpoint.eval import average_precision, complexity, point_errors, weight_size_mb
+    from pickpoint.eval.instances import Instances
+    from pickpoint.models import PickpointYOLO
+    from pickpoint.pipeline import HarvestPerception
+    from pickpoint.pipeline.evaluate import result_instances, score_results, synth_ground_truth
+    from pickpoint.rgbd import fuse_rgbd, to_network_order
+
+    weights = Path(args.weights)
+    gen = SceneGenerator(seed=args.heldout_seed)
+    perceive = HarvestPerception(str(weights))
+    results, gts, preds_all = [], [], []
+    t0 = time.perf_counter()
+    for i in range(args.frames):
+        synth = gen.frame(i)
+        frame = synth.rgbd_frame()
+        results.append(perceive(frame))
+        gts.append(synth_ground_truth(synth))
+        res = perceive.model.predict(to_network_order(fuse_rgbd(frame)), imgsz=perceive.imgsz,
+                                     conf=0.001, verbose=False)[0]  # fmt: skip
+        preds_all.append(Instances.from_ultralytics(res))
+    elapsed = time.perf_counter() - t0
+    score = score_results(results, gts)
+    box = average_precision(preds_all, gts, "bbox", class_ids=[0, 1])
+    kpt = average_precision(preds_all, gts, "keypoints", class_ids=[0])
+    pts = point_errors([p.select(p.scores >= 0.25) for p in preds_all], gts)
+    cx = complexity(PickpointYOLO(str(weights)), 640)
+    n_gt = sum(int((g.classes == 0).sum()) for g in gts)
+    m = {
+        "heldout_seed": args.heldout_seed,
+        "frames": args.frames,
+        "pickable_gt": n_gt,
+        "pickable_precision": score.pickable_precision,
+        "pickable_recall": score.pickable_recall,
+        "all_precision": score.precision,
+        "all_recall": score.recall,
+        "median_px": score.median_px,
+        "median_mm": score.median_mm,
+        "p90_mm": float(np.percentile(score.error_mm, 90)) if score.error_mm.size else None,
+        "points_3d": int(score.error_mm.size),
+        "p_map50": box.map50(0),
+        "p_map50_95": box.map50_95(0),
+        "np_map50": box.map50(1),
+        "np_map50_95": box.map50_95(1),
+        "pp_map50": kpt.map50(0),
+        "pp_map50_95": kpt.map50_95(0),
+        "rmse_px": pts.rmse_px,
+        "r2": pts.r2,
+        "within_40px": pts.within(40),
+        "params_m": cx.params_m,
+        "gflops_640": cx.gflops,
+        "weights_mb": weight_size_mb(weights),
+        "imgsz": perceive.imgsz,
+        "seconds_per_frame": elapsed / args.frames,
+    }
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(m, indent=2))
+
+    run = ROOT / args.train_run
+    train_args = (run / "args.yaml").read_text() if (run / "args.yaml").is_file() else "(n/a)"
+    last = {}
+    if (run / "results.csv").is_file():
+        rows = list(csv.DictReader(open(run / "results.csv")))
+        last = {k.strip(): v for k, v in rows[-1].items()} if rows else {}
+    cpu = platform.processor() or platform.machine()
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            cpu = line.split(":", 1)[1].strip()
+            break
+    bar_ok = (score.pickable_precision >= 0.9 and score.pickable_recall >= 0.9
+              and score.median_mm <= 10)  # fmt: skip
+    card = f"""# Model card: `starbl-yolo-synth` (the shipped default)
+
+StarBL-YOLO (seed 000: 4-channel RGB-D YOLOv8n-pose, C2f-Star, coordinate attention, L1
+keypoint loss) trained from scratch on pickpoint's synthetic cherry-tomato scenes. It is a
+demonstration model: it has never seen a real greenhouse. Train on your own data for a robot.
+
+## Data
+- Generator `pickpoint.data.synth`, default `SynthParams` (640x480, focal 0.96 x width,
+  nearest row 0.42-0.78 m, occlusion rate 0.35; full list in the dataset's `synth.yaml`).
+- Training set: `pickpoint synth --out datasets/synth-s0 --n 700 --seed 0 --size 640x480
+  --split 8:1:1` (560 train / 70 val / 70 test frames; 1290 pickable and 1263 non-pickable
+  labelled bunches).
+- Held-out evaluation: generator seed {args.heldout_seed}, {args.frames} frames, generated on the
+  fly by this script (never written to the training folders).
+
+## Training
+```
+{(ROOT / "docs" / "default-model-command.txt").read_text().strip() if (ROOT / "docs" / "default-model-command.txt").is_file() else "make default-model"}
+```
+Machine: {cpu}, CPU only (no GPU was available to this project). Ultralytics training
+arguments (from the run's `args.yaml`):
+
+<details><summary>args.yaml</summary>
+
+```yaml
+{train_args.strip()}
+```
+</details>
+
+Last epoch (Ultralytics' own validation on the 70 val frames): box mAP50
+{last.get("metrics/mAP50(B)", "n/a")}, pose mAP50 {last.get("metrics/mAP50(P)", "n/a")}.
+
+## Held-out results (seed {args.heldout_seed}, {args.frames} frames, {n_gt} pickable bunches)
+
+Whole pipeline (`HarvestPerception`, conf 0.25, IoU >= 0.5 matching, depth: 10th percentile in a
+9x9 window at the point):
+
+| metric | value | bar (issue 6) |
+|---|---|---|
+| pickable precision | {score.pickable_precision:.3f} | >= 0.9 |
+| pickable recall | {score.pickable_recall:.3f} | >= 0.9 |
+| picking point, median error | {score.median_px:.2f} px | |
+| picking point 3D, median error | {score.median_mm:.2f} mm (90th pct {m["p90_mm"] or float("nan"):.1f} mm, {score.error_mm.size} points) | <= 10 mm |
+| all classes precision / recall | {score.precision:.3f} / {score.recall:.3f} | |
+
+Bars met: **{"yes" if bar_ok else "no"}**.
+
+COCO-protocol metrics of the model on the same frames (seed 000 Table 1 columns; sigma 1, see
+docs/decisions.md):
+
+| P-mAP50 | P-mAP50-95 | NP-mAP50 | NP-mAP50-95 | PP-mAP50 | PP-mAP50-95 | RMSE px | R² | within 40 px |
+|---|---|---|---|---|---|---|---|---|
+| {m["p_map50"]:.3f} | {m["p_map50_95"]:.3f} | {m["np_map50"]:.3f} | {m["np_map50_95"]:.3f} | {m["pp_map50"]:.3f} | {m["pp_map50_95"]:.3f} | {m["rmse_px"]:.2f} | {m["r2"]:.4f} | {m["within_40px"]:.3f} |
+
+Size: {cx.params_m:.3f} M parameters (fused), {cx.gflops:.1f} GFLOPs at 640 px, weight file
+{m["weights_mb"]:.2f} MB; inference at {perceive.imgsz} px.
+
+Reproduce these numbers: `python scripts/model_card.py {weights.relative_to(ROOT) if weights.is_relative_to(ROOT) else weights}`
+(also writes `docs/results/default-model.json`).
+"""
+    Path(args.out).write_text(card)
+    print(json.dumps(m, indent=2))
+    del tempfile
+
+
+if __name__ == "__main__":
+    main()
