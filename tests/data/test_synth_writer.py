@@ -198,3 +198,14 @@ def test_ground_truth_masks_match_instance_png(dataset: Path) -> None:
             assert gt["instances"]["kind"][f["instance"]] == "fruit"
             checked += 1
     assert checked > 5
+
+
+def test_scene_beyond_sensor_range_still_writes(tmp_path: Path) -> None:
+    p = tmp_path / "far.yaml"
+    p.write_text("row_distance_m: [3.0, 3.2]\nworking_distance_m: [0.3, 1.0]\n")
+    out = tmp_path / "far"
+    assert main(["synth", "--out", str(out), "--n", "1", "--size", "96x72", "--params", str(p),
+                 "--quiet"]) == 0  # fmt: skip
+    png = next((out / "images").rglob("*.png"))
+    assert not read_rgbd_png(png)[..., 3].any()
+    assert next((out / "labels").rglob("*.txt")).read_text() == ""  # nothing in working range

@@ -379,7 +379,10 @@ def write_dataset(
         for suffix, s in variants:
             name = fid if suffix == "orig" else f"{fid}_{suffix}"
             a = ImageAnn(f"images/{split}/{name}.png", s.ann.width, s.ann.height, s.ann.objects)
-            fused = fuse_rgbd(RGBDFrame(s.color, s.depth, frame_id=name))
+            if s.depth.any():
+                fused = fuse_rgbd(RGBDFrame(s.color, s.depth, frame_id=name))
+            else:  # nothing within sensor range (possible with custom params): depth code 0
+                fused = np.concatenate([s.color, np.zeros_like(s.color[..., :1])], axis=2)
             jobs.append(pool.submit(write_rgbd_png, out / "images" / split / f"{name}.png", fused))
             write_labels(out / "labels" / split / f"{name}.txt", a)
             coco_images[split].append(a)
