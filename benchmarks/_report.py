@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import platform
 import re
 import statistics
 import time
@@ -19,8 +17,14 @@ HEADER = (
 )
 
 
-def timeit(fn: Callable[[], object], repeat: int = 7, warmup: int = 1) -> float:
-    """Median wall time of ``fn()`` in seconds over ``repeat`` runs after ``warmup`` runs."""
+def timeit(
+    fn: Callable[[], object],
+    repeat: int = 7,
+    warmup: int = 1,
+    reduce: Callable[[list[float]], float] = statistics.median,
+) -> float:
+    """Wall time of ``fn()`` in seconds over ``repeat`` runs after ``warmup`` runs, reduced by
+    ``reduce`` (median by default; ``min`` for best-of-n on a noisy shared machine)."""
     for _ in range(warmup):
         fn()
     runs = []
@@ -28,20 +32,14 @@ def timeit(fn: Callable[[], object], repeat: int = 7, warmup: int = 1) -> float:
         t0 = time.perf_counter()
         fn()
         runs.append(time.perf_counter() - t0)
-    return statistics.median(runs)
+    return reduce(runs)
 
 
 def machine() -> str:
-    """One line naming the machine: CPU model, logical cores, Python."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{cpu}, {os.cpu_count()} logical cores, Python {platform.python_version()}"
+    """One line naming the machine (``pickpoint.eval.efficiency.machine_description``)."""
+    from pickpoint.eval.efficiency import machine_description
+
+    return machine_description()
 
 
 def write_section(title: str, body: str, doc: Path = DOC) -> None:

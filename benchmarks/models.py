@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 import yaml
 
-from benchmarks._report import machine, write_section
+from benchmarks._report import machine, timeit, write_section
 
 LATENCY_MODELS = ["starbl-yolo", "yolov8n-pose-rgbd", "yolo-tmppd", "yolov7-tiny-ctd", "yolo-scm"]
 TRAIN_MODELS = ["starbl-yolo", "yolov8n-pose-rgbd"]
@@ -64,14 +64,7 @@ def _dataset(root: Path, n: int = 32, size: int = 320, seed: int = 0) -> Path:
 
 def _best(fn, repeat: int = 7, warmup: int = 2) -> float:
     """Minimum wall time of ``fn()`` over ``repeat`` runs after ``warmup`` runs."""
-    for _ in range(warmup):
-        fn()
-    runs = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        runs.append(time.perf_counter() - t0)
-    return min(runs)
+    return timeit(fn, repeat, warmup, reduce=min)
 
 
 def _latency(name: str, tmp: Path) -> tuple[float, float]:

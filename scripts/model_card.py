@@ -1,3 +1,4 @@
+# ruff: noqa: E501  (the model card is a Markdown template with long table rows)
 """Score the shipped default model on a held-out synthetic set and write docs/model-card.md.
 
     python scripts/model_card.py src/pickpoint/weights/starbl-yolo-synth.pt \\
@@ -15,8 +16,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import platform
-import tempfile
 import time
 from pathlib import Path
 
@@ -36,11 +35,13 @@ def main() -> None:
     args = ap.parse_args()
 
     from pickpoint.data.synth import SceneGenerator
-    from pickpoint.eval import average_precision, complexity, point_errors, weight_size_mb
+    from pickpoint.eval import weight_size_mb
+    from pickpoint.eval.efficiency import machine_description
+    from pickpoint.eval.experiments import table_metrics
     from pickpoint.eval.instances import Instances
     from pickpoint.models import PickpointYOLO
     from pickpoint.pipeline import HarvestPerception
-    from pickpoint.pipeline.evaluate import result_instances, score_results, synth_ground_truth
+    from pickpoint.pipeline.evaluate import score_results, synth_ground_truth
     from pickpoint.rgbd import fuse_rgbd, to_network_order
 
     weights = Path(args.weights)
@@ -58,10 +59,7 @@ def main() -> None:
         preds_all.append(Instances.from_ultralytics(res))
     elapsed = time.perf_counter() - t0
     score = score_results(results, gts)
-    box = average_precision(preds_all, gts, "bbox", class_ids=[0, 1])
-    kpt = average_precision(preds_all, gts, "keypoints", class_ids=[0])
-    pts = point_errors([p.select(p.scores >= 0.25) for p in preds_all], gts)
-    cx = complexity(PickpointYOLO(str(weights)), 640)
+    table, _ = table_metrics(preds_all, gts, PickpointYOLO(str(weights)))
     n_gt = sum(int((g.classes == 0).sum()) for g in gts)
     m = {
         "heldout_seed": args.heldout_seed,
@@ -75,17 +73,7 @@ def main() -> None:
         "median_mm": score.median_mm,
         "p90_mm": float(np.percentile(score.error_mm, 90)) if score.error_mm.size else None,
         "points_3d": int(score.error_mm.size),
-        "p_map50": box.map50(0),
-        "p_map50_95": box.map50_95(0),
-        "np_map50": box.map50(1),
-        "np_map50_95": box.map50_95(1),
-        "pp_map50": kpt.map50(0),
-        "pp_map50_95": kpt.map50_95(0),
-        "rmse_px": pts.rmse_px,
-        "r2": pts.r2,
-        "within_40px": pts.within(40),
-        "params_m": cx.params_m,
-        "gflops_640": cx.gflops,
+        **table,
         "weights_mb": weight_size_mb(weights),
         "imgsz": perceive.imgsz,
         "seconds_per_frame": elapsed / args.frames,
@@ -99,11 +87,7 @@ def main() -> None:
     if (run / "results.csv").is_file():
         rows = list(csv.DictReader(open(run / "results.csv")))
         last = {k.strip(): v for k, v in rows[-1].items()} if rows else {}
-    cpu = platform.processor() or platform.machine()
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            cpu = line.split(":", 1)[1].strip()
-            break
+    cpu = machine_description()
     bar_ok = (score.pickable_precision >= 0.9 and score.pickable_recall >= 0.9
               and score.median_mm <= 10)  # fmt: skip
     card = f"""# Model card: `starbl-yolo-synth` (the shipped default)
@@ -160,7 +144,7 @@ docs/decisions.md):
 |---|---|---|---|---|---|---|---|---|
 | {m["p_map50"]:.3f} | {m["p_map50_95"]:.3f} | {m["np_map50"]:.3f} | {m["np_map50_95"]:.3f} | {m["pp_map50"]:.3f} | {m["pp_map50_95"]:.3f} | {m["rmse_px"]:.2f} | {m["r2"]:.4f} | {m["within_40px"]:.3f} |
 
-Size: {cx.params_m:.3f} M parameters (fused), {cx.gflops:.1f} GFLOPs at 640 px, weight file
+Size: {m["params_m"]:.3f} M parameters (fused), {m["gflops"]:.1f} GFLOPs at 640 px, weight file
 {m["weights_mb"]:.2f} MB; inference at {perceive.imgsz} px.
 
 Reproduce these numbers: `python scripts/model_card.py {weights.relative_to(ROOT) if weights.is_relative_to(ROOT) else weights}`
@@ -168,7 +152,6 @@ Reproduce these numbers: `python scripts/model_card.py {weights.relative_to(ROOT
 """
     Path(args.out).write_text(card)
     print(json.dumps(m, indent=2))
-    del tempfile
 
 
 if __name__ == "__main__":

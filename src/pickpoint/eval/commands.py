@@ -10,26 +10,9 @@ from pathlib import Path
 __all__ = ["register"]
 
 
-def _machine() -> str:
-    import os
-    import platform
-
-    cpu = platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import torch
-
-    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
-    return f"{cpu}, {os.cpu_count()} logical cores, {gpu}, torch {torch.__version__}"
-
-
 def _cmd(args: argparse.Namespace) -> int:
     from pickpoint.eval.dataset import absolute_data_yaml, load_split
+    from pickpoint.eval.efficiency import machine_description
     from pickpoint.eval.experiments import (
         ABLATION_GRID,
         COMPARE_DEFAULT,
@@ -68,7 +51,7 @@ def _cmd(args: argparse.Namespace) -> int:
     write_overlays(PickpointYOLO(str(run / "weights" / "last.pt")), split, last.channels,
                    args.imgsz, out)  # fmt: skip
     command = "pickpoint " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    report = write_report(out, title, command, _machine())
+    report = write_report(out, title, command, machine_description())
     print((out / "table.md").read_text())
     print(f"report: {report}")
     return 0

@@ -15,7 +15,14 @@ from pathlib import Path
 
 from pickpoint.errors import FileFormatError
 
-__all__ = ["Complexity", "complexity", "weight_size_mb", "Latency", "measure_latency"]
+__all__ = [
+    "Complexity",
+    "complexity",
+    "weight_size_mb",
+    "Latency",
+    "measure_latency",
+    "machine_description",
+]
 
 
 @dataclass(frozen=True)
@@ -74,3 +81,25 @@ def measure_latency(fn: Callable[[], object], runs: int = 20, warmup: int = 3) -
         fn()
         times.append((time.perf_counter() - t0) * 1000.0)
     return Latency(statistics.median(times), runs)
+
+
+def machine_description() -> str:
+    """One line naming this machine: CPU model, logical cores, GPU (if any), Python, torch."""
+    import os
+    import platform
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    text = f"{cpu}, {os.cpu_count()} logical cores, Python {platform.python_version()}"
+    try:
+        import torch
+    except ImportError:  # pragma: no cover - torch is a dependency
+        return text
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
+    return f"{text}, torch {torch.__version__}, {gpu}"

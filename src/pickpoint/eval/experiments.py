@@ -105,18 +105,25 @@ def predict_split(model, split: SplitData, imgsz: int, channels: int, conf: floa
     return preds
 
 
-def evaluate_model(
-    model, split: SplitData, imgsz: int, channels: int, conf_points: float = 0.25
+def table_metrics(
+    preds: Sequence[Instances],
+    ground_truth: Sequence[Instances],
+    model=None,
+    conf_points: float = 0.25,
 ) -> tuple[dict[str, float], dict[str, Any]]:
-    """Seed 000 Table 1 metrics of ``model`` on ``split``; returns (metrics, raw curves)."""
+    """Seed 000 Table 1 metrics of predictions (scored at conf >= 0.001) against ground truth.
+
+    Box AP per class (0 = pickable, 1 = non-pickable), keypoint AP of the pickable class
+    (PP), pixel RMSE / R² / share within 40 px of the picking points of predictions with
+    confidence >= ``conf_points``, and the model's fused complexity at 640 px when given.
+    Returns (metrics, raw curves and errors).
+    """
     from pickpoint.eval.efficiency import complexity
 
-    preds = predict_split(model, split, imgsz, channels)
-    box = average_precision(preds, split.ground_truth, "bbox", class_ids=[0, 1])
-    kpt = average_precision(preds, split.ground_truth, "keypoints", class_ids=[0])
+    box = average_precision(preds, ground_truth, "bbox", class_ids=[0, 1])
+    kpt = average_precision(preds, ground_truth, "keypoints", class_ids=[0])
     confident = [p.select(p.scores >= conf_points) for p in preds]
-    pts = point_errors(confident, split.ground_truth)
-    cx = complexity(model, 640)
+    pts = point_errors(confident, ground_truth)
     metrics = {
         "p_map50": box.map50(0),
         "p_map50_95": box.map50_95(0),
@@ -128,11 +135,20 @@ def evaluate_model(
         "r2": pts.r2,
         "within_40px": pts.within(40),
         "matched_points": int(pts.error_px.size),
-        "params_m": cx.params_m,
-        "gflops": cx.gflops,
     }
+    if model is not None:
+        cx = complexity(model, 640)
+        metrics.update(params_m=cx.params_m, gflops=cx.gflops)
     raw = {"box_precision": box.precision, "errors_px": pts.error_px, "predictions": preds}
     return metrics, raw
+
+
+def evaluate_model(
+    model, split: SplitData, imgsz: int, channels: int, conf_points: float = 0.25
+) -> tuple[dict[str, float], dict[str, Any]]:
+    """:func:`table_metrics` of ``model`` on the images of ``split``."""
+    preds = predict_split(model, split, imgsz, channels)
+    return table_metrics(preds, split.ground_truth, model, conf_points)
 
 
 @dataclass
