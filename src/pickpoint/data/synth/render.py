@@ -152,13 +152,19 @@ def _capsule_polys(
 
 
 def _rasterize_ragged(
-    buf: _Buffers, polys: np.ndarray, ok: np.ndarray, kernel, params: dict
-) -> None:  # noqa: ANN001
+    buf: _Buffers,
+    polys: np.ndarray,
+    ok: np.ndarray,
+    kernel,
+    params: dict,
+    circle=None,  # noqa: ANN001
+) -> None:
     """Run ``kernel`` once on the candidate pixels of all primitives and z-test into ``buf``.
 
     Each primitive comes with a simple polygon ``polys[k]`` (P, 2) in pixel coordinates that
     contains its silhouette; per image row, the pixels between the polygon's leftmost and
-    rightmost edge crossing (+-1 px) are candidates (a scanline rasteriser). The candidates of all
+    rightmost edge crossing (+-1 px) are candidates (a scanline rasteriser; ``circle = (u, v, r)``
+    arrays give discs instead, whose rows are solved exactly). The candidates of all
     primitives are concatenated into flat (ragged) arrays: ``pid`` (N,) says which primitive a
     candidate belongs to, ``dx``, ``dy`` (N,) are its ray slopes. ``kernel(dx, dy, pid, params)``
     returns the depth ``z`` (N,) (``inf`` where the ray misses) and ``attrs(sel)``, a function
@@ -180,16 +186,30 @@ def _rasterize_ragged(
     r_k = np.repeat(np.arange(ks.size, dtype=np.int32), bh)
     r_first = np.repeat(np.cumsum(bh, dtype=np.int32) - bh, bh)
     r_y = y0[r_k] + np.arange(r_k.size, dtype=np.int32) - r_first
-    # scanline: leftmost / rightmost crossing of the row with the polygon's edges
-    pp = polys[ks][r_k]  # (R, P, 2)
-    py_, px_ = pp[..., 1], pp[..., 0]
-    qy, qx = np.roll(py_, -1, axis=1), np.roll(px_, -1, axis=1)
-    yy = r_y[:, None].astype(np.float64)
-    dy_e = qy - py_
-    cross = ((py_ - yy) * (qy - yy) <= 0) & (dy_e != 0)
-    xc = px_ + (yy - py_) * (qx - px_) / np.where(dy_e != 0, dy_e, 1.0)
-    xmin = np.where(cross, xc, np.inf).min(axis=1)
-    xmax = np.where(cross, xc, -np.inf).max(axis=1)
+    if circle is not None:
+        # discs: the row's interval follows from the circle equation
+        cu, cv, cm = (np.asarray(x, dtype=np.float32)[ks][r_k] for x in circle)
+        dyc = r_y.astype(np.float32) - cv
+        half = np.sqrt(np.maximum(cm * cm - dyc * dyc, 0.0))
+        inside_row = np.abs(dyc) <= cm + 1.0
+        xmin = np.where(inside_row, cu - half, np.inf)
+        xmax = np.where(inside_row, cu + half, -np.inf)
+    else:
+        # scanline: leftmost / rightmost crossing of the row with the polygon's edges; the
+        # per-edge constants are computed once per polygon, then gathered per row (float32)
+        pk = polys[ks].astype(np.float32)
+        ex, ey = pk[..., 0], pk[..., 1]
+        fy = np.roll(ey, -1, axis=1)
+        dy_e = fy - ey
+        flat_e = dy_e == 0
+        slope = np.where(flat_e, 0.0, (np.roll(ex, -1, axis=1) - ex) / np.where(flat_e, 1.0, dy_e))
+        ey = np.where(flat_e, np.float32(np.nan), ey)  # horizontal edges never cross a row
+        yy = r_y.astype(np.float32)[:, None]
+        e_y0, e_y1 = ey[r_k], fy[r_k]
+        cross = (e_y0 - yy) * (e_y1 - yy) <= 0
+        xc = ex[r_k] + (yy - e_y0) * slope[r_k]
+        xmin = np.where(cross, xc, np.inf).min(axis=1)
+        xmax = np.where(cross, xc, -np.inf).max(axis=1)
     has = np.isfinite(xmin)
     xa = np.clip(np.ceil(np.where(has, xmin, 0) - 1.0), 0, w).astype(np.int32)
     xb = np.clip(np.floor(np.where(has, xmax, -2) + 1.0) + 1, 0, w).astype(np.int32)
@@ -427,7 +447,10 @@ def rasterize(scene: Scene) -> _Buffers:
         prm = {"cx": c[:, 0], "cy": c[:, 1], "cz": c[:, 2], "r": r, "cc": (c * c).sum(1) - r * r}
         prm = {k: v.astype(f32) for k, v in prm.items()}
         prm["inst"] = np.array([s.inst for s in scene.spheres], dtype=np.int32)
-        _rasterize_ragged(buf, *_sphere_polys(buf, c, r), _sphere_kernel, prm)
+        polys, ok = _sphere_polys(buf, c, r)
+        u, v, _ = _project_px(buf, c)
+        m = _radius_px(buf, u, v, c[:, 2], r)
+        _rasterize_ragged(buf, polys, ok, _sphere_kernel, prm, circle=(u, v, m))
     if scene.capsules:
         a = np.array([c.a for c in scene.capsules], dtype=np.float64)
         b = np.array([c.b for c in scene.capsules], dtype=np.float64)
