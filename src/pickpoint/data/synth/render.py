@@ -106,7 +106,7 @@ def _radius_px(
     """
     s = buf.scene
     off2 = ((u - s.cx) ** 2 + (v - s.cy) ** 2) / (s.fx * s.fx)
-    return r * s.fx / np.maximum(z - r, 1e-3) * (1.0 + off2) + 1.0
+    return r * s.fx / np.maximum(z - r, 1e-3) * (1.0 + off2) + 0.5
 
 
 def _sphere_polys(buf: _Buffers, c: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -158,13 +158,15 @@ def _rasterize_ragged(
     kernel,
     params: dict,
     circle=None,  # noqa: ANN001
+    margin: float = 1.0,
 ) -> None:
     """Run ``kernel`` once on the candidate pixels of all primitives and z-test into ``buf``.
 
     Each primitive comes with a simple polygon ``polys[k]`` (P, 2) in pixel coordinates that
     contains its silhouette; per image row, the pixels between the polygon's leftmost and
-    rightmost edge crossing (+-1 px) are candidates (a scanline rasteriser; ``circle = (u, v, r)``
-    arrays give discs instead, whose rows are solved exactly). The candidates of all
+    rightmost edge crossing (+- ``margin`` px) are candidates (a scanline rasteriser;
+    ``circle = (u, v, r)`` arrays give discs instead, whose rows are solved exactly). The
+    candidates of all
     primitives are concatenated into flat (ragged) arrays: ``pid`` (N,) says which primitive a
     candidate belongs to, ``dx``, ``dy`` (N,) are its ray slopes. ``kernel(dx, dy, pid, params)``
     returns the depth ``z`` (N,) (``inf`` where the ray misses) and ``attrs(sel)``, a function
@@ -211,8 +213,8 @@ def _rasterize_ragged(
         xmin = np.where(cross, xc, np.inf).min(axis=1)
         xmax = np.where(cross, xc, -np.inf).max(axis=1)
     has = np.isfinite(xmin)
-    xa = np.clip(np.ceil(np.where(has, xmin, 0) - 1.0), 0, w).astype(np.int32)
-    xb = np.clip(np.floor(np.where(has, xmax, -2) + 1.0) + 1, 0, w).astype(np.int32)
+    xa = np.clip(np.ceil(np.where(has, xmin, 0) - margin), 0, w).astype(np.int32)
+    xb = np.clip(np.floor(np.where(has, xmax, -2) + margin) + 1, 0, w).astype(np.int32)
     r_w = np.maximum(xb - xa, 0) * has
     keep = r_w > 0
     r_k, r_y, xa, r_w = r_k[keep], r_y[keep], xa[keep], r_w[keep]
@@ -450,7 +452,7 @@ def rasterize(scene: Scene) -> _Buffers:
         polys, ok = _sphere_polys(buf, c, r)
         u, v, _ = _project_px(buf, c)
         m = _radius_px(buf, u, v, c[:, 2], r)
-        _rasterize_ragged(buf, polys, ok, _sphere_kernel, prm, circle=(u, v, m))
+        _rasterize_ragged(buf, polys, ok, _sphere_kernel, prm, circle=(u, v, m), margin=0.5)
     if scene.capsules:
         a = np.array([c.a for c in scene.capsules], dtype=np.float64)
         b = np.array([c.b for c in scene.capsules], dtype=np.float64)
@@ -464,7 +466,7 @@ def rasterize(scene: Scene) -> _Buffers:
                "qc": baba * (a * a).sum(1) - baoa * baoa - r * r * baba}  # fmt: skip
         prm = {k: v.astype(f32) for k, v in prm.items()}
         prm["inst"] = inst
-        _rasterize_ragged(buf, *_capsule_polys(buf, a, b, r), _capsule_kernel, prm)
+        _rasterize_ragged(buf, *_capsule_polys(buf, a, b, r), _capsule_kernel, prm, margin=0.5)
     if scene.leaflets:
         lf = scene.leaflets
         o = np.array([x.origin for x in lf])
