@@ -524,35 +524,35 @@ def sensor_depth(
     dark or specular surfaces; zero outside ``depth_range_m``.
     """
     h, w = z_m.shape
-    z = np.minimum(z_m, _FAR).astype(np.float32)  # inf (nothing hit) -> far away
+    z = np.minimum(np.asarray(z_m, dtype=np.float32), _FAR)  # inf (nothing hit) -> far away
     kernel = np.ones((3, 3), np.uint8)
     zmax = cv2.dilate(z, kernel)
     zmin = cv2.erode(z, kernel)
     if params.flying_pixel_prob > 0:
-        ei = np.flatnonzero((zmax - zmin) > (0.02 + 0.03 * zmin))
+        jump = cv2.subtract(zmax, zmin)
+        ei = np.flatnonzero(jump > cv2.addWeighted(zmin, 0.03, zmin, 0.0, 0.02))
         fly = ei[rng.random(ei.size) < params.flying_pixel_prob]
         mix = rng.random(fly.size).astype(np.float32)
         lo_, hi_ = zmin.reshape(-1)[fly], zmax.reshape(-1)[fly]
         z.reshape(-1)[fly] = lo_ + mix * (np.minimum(hi_, lo_ + 1.5) - lo_)
-    noise = _gaussian(rng, (h, w))
-    blob = None
+    # noise: z + N(0, 1) * (a + b z^2)   (OpenCV's SIMD element-wise ops, no big temporaries)
+    a_m, b_m = params.depth_sigma_mm * 1e-3, params.depth_sigma_mm_per_m2 * 1e-3
+    sigma = cv2.addWeighted(cv2.multiply(z, z), b_m, z, 0.0, a_m)
+    z = cv2.add(z, cv2.multiply(_gaussian(rng, (h, w)), sigma))
+    lo, hi = params.depth_range_m
+    keep = cv2.inRange(z, lo, hi)  # uint8 255 = valid
     if params.hole_prob > 0:
         small = rng.random((max(h // 6, 1), max(w // 6, 1)), dtype=np.float32)
         blob = cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
-    lo, hi = params.depth_range_m
-    a_m, b_m = params.depth_sigma_mm * 1e-3, params.depth_sigma_mm_per_m2 * 1e-3
-    out = np.empty((h, w), np.uint16)
-    step = max(1, _CHUNK // w)
-    for r0 in range(0, h, step):  # strips keep the temporaries in the CPU cache
-        rs = slice(r0, min(r0 + step, h))
-        zs = z[rs]
-        zs = zs + noise[rs] * (a_m + b_m * zs * zs)
-        keep = (zs >= lo) & (zs <= hi)
-        if blob is not None:
-            risky = (luma[rs] < params.hole_dark_luma) | (specular[rs] > params.hole_specular)
-            keep &= ~(risky & (blob[rs] < params.hole_prob))
-        zs *= keep
-        out[rs] = (zs * 1000.0 + 0.5).astype(np.uint16)
+        risky = cv2.bitwise_or(
+            cv2.compare(luma.astype(np.float32, copy=False), params.hole_dark_luma, cv2.CMP_LT),
+            cv2.compare(specular.astype(np.float32, copy=False), params.hole_specular, cv2.CMP_GT),
+        )
+        holes = cv2.bitwise_and(risky, cv2.compare(blob, params.hole_prob, cv2.CMP_LT))
+        keep = cv2.bitwise_and(keep, cv2.bitwise_not(holes))
+    mm = cv2.addWeighted(z, 1000.0, z, 0.0, 0.5)
+    out = np.zeros((h, w), np.uint16)
+    np.copyto(out, mm.astype(np.uint16), where=keep > 0)
     return out
 
 
