@@ -573,42 +573,37 @@ def render(scene: Scene, params: SynthParams, rng: np.random.Generator) -> Rende
     glossy = lut["specular"] > 0.2
     alb = [np.ascontiguousarray(lut["albedo"][:, c]) for c in range(3)]
     h, w = inst.shape
+    nx, ny, nz = buf.n[0], buf.n[1], buf.n[2]
+    # shading with OpenCV's SIMD element-wise ops (single pass each, no NumPy temporaries)
+    lam = cv2.max(
+        cv2.scaleAdd(nz, float(sd[2]), cv2.addWeighted(nx, float(sd[0]), ny, float(sd[1]), 0.0)),
+        0.0,
+    )
+    fill = cv2.max(cv2.multiply(nz, -0.25), 0.0)
+    shade = cv2.add(
+        cv2.addWeighted(ny, -0.35 * light.ambient, lam, light.sun, 0.75 * light.ambient), fill
+    )
+    lit = cv2.multiply(shade, buf.tex)
+    # Blinn-Phong on glossy materials only (view direction ~ -z)
     spec = np.zeros((h, w), np.float32)
+    gi = np.flatnonzero(np.take(glossy, inst))
+    if gi.size:
+        ig = inst.reshape(-1)[gi]
+        gz = nz.reshape(-1)[gi]
+        nh = np.maximum(nx.reshape(-1)[gi] * hv[0] + ny.reshape(-1)[gi] * hv[1] + gz * hv[2], 0)
+        sh = np.take(lut["shininess"], ig)
+        nf = np.maximum(-gz, 0.0) ** sh
+        spec.reshape(-1)[gi] = np.take(lut["specular"], ig) * (light.sun * nh**sh + 0.35 * nf * nf)
+    bg_u8 = bg.view(np.uint8)
     luma = np.zeros((h, w), np.float32)
-    planes = [np.empty((h, w), np.uint8) for _ in range(3)]
-    # horizontal strips keep the temporaries in the CPU cache
-    step = max(1, _CHUNK // w)
-    for r0 in range(0, h, step):
-        rs = slice(r0, min(r0 + step, h))
-        nx, ny, nz = buf.n[0, rs], buf.n[1, rs], buf.n[2, rs]
-        ins = inst[rs]
-        lam = np.maximum(nx * sd[0] + ny * sd[1] + nz * sd[2], 0.0)
-        shade = light.ambient * (0.75 - 0.35 * ny) + light.sun * lam + 0.25 * np.maximum(-nz, 0.0)
-        lit = shade * buf.tex[rs]
-        # Blinn-Phong on glossy materials only (view direction ~ -z)
-        sp = spec[rs]
-        gi = np.flatnonzero(np.take(glossy, ins))
-        if gi.size:
-            ig = ins.reshape(-1)[gi]
-            gz = nz.reshape(-1)[gi]
-            nh = np.maximum(nx.reshape(-1)[gi] * hv[0] + ny.reshape(-1)[gi] * hv[1] + gz * hv[2], 0)
-            sh = np.take(lut["shininess"], ig)
-            nf = np.maximum(-gz, 0.0) ** sh
-            sp.reshape(-1)[gi] = np.take(lut["specular"], ig) * (
-                light.sun * nh**sh + 0.35 * nf * nf
-            )
-        bgs = bg[rs]
-        lu = luma[rs]
-        for c, wl in enumerate((0.3, 0.59, 0.11)):
-            ch = np.take(alb[c], ins)
-            ch *= lit
-            ch += sp
-            np.copyto(ch, bg_col[rs, :, c], where=bgs)
-            lu += wl * ch
-            ch *= gain[c]
-            np.minimum(ch, 1.0, out=ch)
-            np.sqrt(ch, out=ch)  # display gamma 2.0 (sqrt): the look of 2.2 at a third of the cost
-            planes[c][rs] = cv2.convertScaleAbs(ch, alpha=255.0)
+    planes = []
+    for c, wl in enumerate((0.3, 0.59, 0.11)):
+        ch = cv2.add(cv2.multiply(np.take(alb[c], inst), lit), spec)
+        cv2.copyTo(np.ascontiguousarray(bg_col[..., c]), bg_u8, ch)
+        luma = cv2.scaleAdd(ch, wl, luma)
+        # display gamma 2.0 (sqrt): the look of sRGB's 2.2 at a third of the cost
+        ch = cv2.sqrt(cv2.min(cv2.multiply(ch, float(gain[c])), 1.0))
+        planes.append(cv2.convertScaleAbs(ch, alpha=255.0))
     img = cv2.merge(planes)
     if light.blur_px > 1:
         img = cv2.filter2D(img, -1, _motion_kernel(light.blur_px, light.blur_angle_deg))
