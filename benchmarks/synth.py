@@ -26,7 +26,7 @@ def _single_core() -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
-def measure(n: int = N_FRAMES, width: int = 640, height: int = 480, passes: int = 3) -> dict:
+def measure(n: int = N_FRAMES, width: int = 640, height: int = 480, passes: int = 5) -> dict:
     """Mean over ``n`` frames of the per-frame minimum over ``passes`` passes (ms per stage).
 
     The minimum over repeated runs of the same frame is the usual estimate of the uncontended
@@ -79,7 +79,7 @@ def main() -> None:
     lines = [
         f"Machine: {machine()}. OpenCV threads: 1. Command: `make bench` (or "
         "`python -m benchmarks synth`). CPU time per frame (process time, one core) of the "
-        f"default `SynthParams` at 640x480: for each of {N_FRAMES} frames the minimum over 3 "
+        f"default `SynthParams` at 640x480: for each of {N_FRAMES} frames the minimum over 5 "
         "passes, then the mean. Load average during the run: "
         f"{load0:.1f} -> {load1:.1f} (other jobs shared the 2 cores; the mean of the first "
         f"pass alone was {r['frame_first']:.1f} ms / frame).",
