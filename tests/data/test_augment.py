@@ -127,3 +127,23 @@ def test_bad_samples() -> None:
         Sample(s.color, s.depth[:-1], s.ann)
     with pytest.raises(ShapeError, match="2x3"):
         affine(s, np.eye(3))
+
+
+def test_hidden_picking_point_makes_bunch_non_pickable() -> None:
+    from pickpoint.data.augment import enforce_pickability
+
+    s = _blob_sample(64.5, 48.5)
+    covered = Sample(s.color, s.depth, ImageAnn("s.png", W, H, [
+        ObjectAnn(0, (50, 40, 80, 60), np.array([[64.5, 48.5, 1.0]])),  # pickable, now hidden
+        ObjectAnn(0, (10, 10, 30, 30), np.array([[20.0, 20.0, 2.0]])),  # still visible
+        ObjectAnn(1, (90, 10, 120, 30), np.array([[0.0, 0.0, 0.0]])),  # non-pickable already
+    ]))  # fmt: skip
+    out = enforce_pickability(covered, (0, 1))
+    assert [o.cls for o in out.ann.objects] == [1, 0, 1]
+    np.testing.assert_array_equal(out.ann.objects[0].keypoints, [[0, 0, 0]])
+    kept = enforce_pickability(covered, (0, 1), keep_occluded=True)
+    np.testing.assert_array_equal(kept.ann.objects[0].keypoints, [[64.5, 48.5, 1.0]])
+    rng = np.random.default_rng(3)
+    for _, t in augment_x7(s, rng, pickable_rule=(0, 1)):
+        for o in t.ann.objects:
+            assert o.cls == 1 or o.keypoints[0, 2] == 2

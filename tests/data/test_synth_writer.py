@@ -112,7 +112,7 @@ def test_determinism_same_seed_same_bytes(tmp_path: Path, dataset: Path) -> None
     assert _hash_tree(c) != ha
 
 
-def test_augmented_copies_stay_in_their_source_split(tmp_path: Path) -> None:
+def test_augmented_copies_stay_in_their_source_split(tmp_path: Path) -> None:  # x5 and x7
     out = tmp_path / "aug"
     assert (
         main(
@@ -139,6 +139,15 @@ def test_augmented_copies_stay_in_their_source_split(tmp_path: Path) -> None:
         split_of.setdefault(src, set()).add(p.parent.name)
     assert all(len(s) == 1 for s in split_of.values()) and len(split_of) == 3
     assert check_dataset(out) == []
+    out7 = tmp_path / "aug7"
+    assert main(["synth", "--out", str(out7), "--n", "2", "--size", "160x120", "--augment", "x7",
+                 "--quiet"]) == 0  # fmt: skip
+    assert len(list((out7 / "images").rglob("*.png"))) == 14
+    assert check_dataset(out7) == []
+    for txt in (out7 / "labels").rglob("*.txt"):
+        for line in txt.read_text().splitlines():
+            v = line.split()
+            assert v[0] == "1" or v[7] == "2"  # pickable <=> visible picking point
 
 
 def test_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -235,8 +235,39 @@ def _apply(name: str, s: Sample, rng: np.random.Generator) -> Sample:
     return brightness(s, rng.uniform(0.6, 1.4))
 
 
-def augment_x7(sample: Sample, rng: np.random.Generator) -> list[tuple[str, Sample]]:
-    """Seed 001 §2.3: original + the four single operations + two random combinations (x7)."""
+def enforce_pickability(
+    sample: Sample, rule: tuple[int, int] = (0, 1), keep_occluded: bool = False
+) -> Sample:
+    """Keep the seed 000 §2.1.3 class rule after an augmentation hid a picking point.
+
+    ``rule = (pickable, non_pickable)``: an object of class ``pickable`` whose keypoint is no
+    longer visible (v < 2: painted over by an occlusion mask or moved out of the image by an
+    affine warp) becomes ``non_pickable``; its hidden keypoint is kept with v = 1 when
+    ``keep_occluded`` (seed 001 ``pi_NO``), else cleared to ``0 0 0`` (the dataset's default).
+    """
+    pick, non_pick = rule
+    objs = []
+    for o in sample.ann.objects:
+        if o.cls == pick and (o.keypoints[:, 2] < 2).any():
+            kp = o.keypoints.copy()
+            if not keep_occluded:
+                kp[kp[:, 2] < 2] = 0.0
+            o = ObjectAnn(non_pick, o.box, kp)
+        objs.append(o)
+    return _with(sample, objects=objs)
+
+
+def augment_x7(
+    sample: Sample,
+    rng: np.random.Generator,
+    pickable_rule: tuple[int, int] | None = None,
+    keep_occluded: bool = False,
+) -> list[tuple[str, Sample]]:
+    """Seed 001 §2.3: original + the four single operations + two random combinations (x7).
+
+    With ``pickable_rule`` (e.g. ``(0, 1)`` for pickpoint's classes), bunches whose picking
+    point an augmentation hid are relabelled (:func:`enforce_pickability`).
+    """
     out = [("orig", sample)] + [(op, _apply(op, sample, rng)) for op in _X7_OPS]
     for c in range(2):
         k = int(rng.integers(2, 5))
@@ -245,4 +276,6 @@ def augment_x7(sample: Sample, rng: np.random.Generator) -> list[tuple[str, Samp
         for op in ops:
             s = _apply(op, s, rng)
         out.append((f"combo{c + 1}", s))
+    if pickable_rule is not None:
+        out = [(n, enforce_pickability(s, pickable_rule, keep_occluded)) for n, s in out]
     return out

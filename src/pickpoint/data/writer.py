@@ -373,7 +373,9 @@ def write_dataset(
         if augment == "x5":
             variants = augment_x5(sample, rng_aug, flip_idx)
         elif augment == "x7":
-            variants = augment_x7(sample, rng_aug)
+            variants = augment_x7(
+                sample, rng_aug, pickable_rule=(0, 1), keep_occluded=occluded_visibility == 1
+            )
         else:
             variants = [("orig", sample)]
         for suffix, s in variants:
