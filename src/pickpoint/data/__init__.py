@@ -1,0 +1,11 @@
+"""Training data: synthetic RGB-D scenes with exact labels and the dataset tooling (issue 3).
+
+* :mod:`pickpoint.data.synth` — procedural greenhouse scenes (seed 000 §2.1), renderer, labels;
+* :mod:`pickpoint.data.writer` — ``pickpoint synth``: Ultralytics pose dataset + raw ground truth;
+* :mod:`pickpoint.data.formats` — YOLO-pose, COCO keypoints, LabelMe (seed 001 §2.2), Pascal VOC;
+* :mod:`pickpoint.data.augment` — offline x5 (seed 000 §2.1.2) and x7 (seed 001 §2.3) sets;
+* :mod:`pickpoint.data.split` — 8:1:1 splits by source image;
+* :mod:`pickpoint.data.check` — ``pickpoint check-labels``.
+
+See docs/data.md.
+"""
