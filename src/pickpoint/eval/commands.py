@@ -11,6 +11,7 @@ __all__ = ["register"]
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    from pickpoint.errors import ConfigError
     from pickpoint.eval.dataset import absolute_data_yaml, load_split
     from pickpoint.eval.efficiency import machine_description
     from pickpoint.eval.experiments import (
@@ -42,16 +43,31 @@ def _cmd(args: argparse.Namespace) -> int:
         k, _, v = item.partition("=")
         extra[k] = yaml.safe_load(v)  # "0.5" -> 0.5, "True" -> True, as on Ultralytics' CLI
     settings = RunSettings(args.epochs, args.imgsz, args.batch, args.workers, args.device, extra)
-    records = run_rows(rows, args.data, out, settings, args.seeds)
+    if args.rows:
+        unknown = set(args.rows) - {r.name for r in rows}
+        if unknown:
+            raise ConfigError(f"unknown rows {sorted(unknown)}; rows are {[r.name for r in rows]}")
+        todo = [r for r in rows if r.name in args.rows]
+        run_rows(todo, args.data, out, settings, args.seeds)
+    records = run_rows(rows, args.data, out, settings, args.seeds, train=not args.report_only
+                       and not args.rows)  # fmt: skip
+    if not records:
+        raise ConfigError(f"{out}: no finished runs to report yet")
+    out = out.resolve()
     write_tables(records, out, title)
     write_plots(records, out)
-    last = rows[-1]
+    finished = {r["row"] for r in records}
+    last = [r for r in rows if r.name in finished][-1]
     run = out / "runs" / f"{_slug(last.name)}-s{args.seeds[0]}"
     split = load_split(absolute_data_yaml(args.data, out / "data_4ch.yaml", 4), "test")
     write_overlays(PickpointYOLO(str(run / "weights" / "last.pt")), split, last.channels,
                    args.imgsz, out)  # fmt: skip
     command = "pickpoint " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    report = write_report(out, title, command, machine_description())
+    notes = f"Finished rows: {len(finished)} of {len(rows)}."
+    if len(finished) < len(rows):
+        notes += (" The others had not finished training when this report was written; run the "
+                  "same command again to resume (finished rows are reused).")  # fmt: skip
+    report = write_report(out, title, command, machine_description(), notes)
     print((out / "table.md").read_text())
     print(f"report: {report}")
     return 0
@@ -70,4 +86,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="other training args")
     p.add_argument("--out", help="run folder (default runs/experiment/KIND)")
+    p.add_argument("--rows", nargs="+", help="train only these rows (e.g. to split the grid "
+                   "over processes); the report then lists every finished row")  # fmt: skip
+    p.add_argument("--report-only", action="store_true", help="write tables and report from the "
+                   "finished runs without training")  # fmt: skip
     p.set_defaults(func=_cmd)

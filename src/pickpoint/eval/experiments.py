@@ -163,6 +163,16 @@ class RunSettings:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+def _finished(last_pt: Path) -> bool:
+    """True when ``last.pt`` is a completed run (Ultralytics strips it and sets epoch -1)."""
+    import torch
+
+    if not last_pt.is_file():
+        return False
+    ckpt = torch.load(last_pt, map_location="cpu", weights_only=False)
+    return ckpt.get("epoch", 0) == -1
+
+
 def run_rows(
     rows: Sequence[Row],
     data_yaml: str | Path,
@@ -170,9 +180,17 @@ def run_rows(
     settings: RunSettings,
     seeds: Sequence[int] = (0,),
     log: Callable[[str], None] = print,
+    train: bool = True,
 ) -> list[dict[str, Any]]:
-    """Train and evaluate every (row, seed); returns one record per run (resumable)."""
-    out = Path(out)
+    """Train and evaluate every (row, seed); returns one record per finished run.
+
+    Resumable at three levels: a run with ``metrics.json`` is reused as is; a finished
+    ``last.pt`` is evaluated without training; an interrupted one resumes training.
+    ``train=False`` only collects what is finished (for a report while runs go on).
+    """
+    from pickpoint.models import PickpointYOLO
+
+    out = Path(out).resolve()  # Ultralytics puts a relative project under runs/<task>/
     out.mkdir(parents=True, exist_ok=True)
     yamls = {
         ch: absolute_data_yaml(data_yaml, out / f"data_{ch}ch.yaml", channels=ch) for ch in (3, 4)
@@ -188,24 +206,30 @@ def run_rows(
             k += 1
             run_dir = out / "runs" / f"{_slug(row.name)}-s{seed}"
             done = run_dir / "metrics.json"
+            last = run_dir / "weights" / "last.pt"
             if done.is_file():
                 log(f"[{k}/{total}] {row.name} seed {seed}: done earlier, reusing {done}")
                 records.append(json.loads(done.read_text()))
                 continue
-            log(f"[{k}/{total}] {row.name} seed {seed}: training {row.model} ({row.channels} ch, "
-                f"{row.kpt_loss} keypoint loss)")  # fmt: skip
-            model = build_model(row.model, row.channels, out / "cfg")
-            kwargs = dict(
-                data=str(yamls[row.channels]), epochs=settings.epochs, imgsz=settings.imgsz,
-                batch=settings.batch, workers=settings.workers, device=settings.device,
-                seed=seed, deterministic=True, project=str(run_dir.parent), name=run_dir.name,
-                exist_ok=True, plots=False, val=False, verbose=False, kpt_loss=row.kpt_loss,
-                **settings.extra,
-            )  # fmt: skip
-            model.train(**kwargs)
-            from pickpoint.models import PickpointYOLO
-
-            trained = PickpointYOLO(str(run_dir / "weights" / "last.pt"))
+            if not train:
+                continue
+            if _finished(last):
+                log(f"[{k}/{total}] {row.name} seed {seed}: trained earlier, evaluating {last}")
+            elif last.is_file():
+                log(f"[{k}/{total}] {row.name} seed {seed}: resuming {last}")
+                PickpointYOLO(str(last)).train(resume=True)
+            else:
+                log(f"[{k}/{total}] {row.name} seed {seed}: training {row.model} "
+                    f"({row.channels} ch, {row.kpt_loss} keypoint loss)")  # fmt: skip
+                model = build_model(row.model, row.channels, out / "cfg")
+                model.train(
+                    data=str(yamls[row.channels]), epochs=settings.epochs, imgsz=settings.imgsz,
+                    batch=settings.batch, workers=settings.workers, device=settings.device,
+                    seed=seed, deterministic=True, project=str(run_dir.parent),
+                    name=run_dir.name, exist_ok=True, plots=False, val=False, verbose=False,
+                    kpt_loss=row.kpt_loss, **settings.extra,
+                )  # fmt: skip
+            trained = PickpointYOLO(str(last))
             metrics, raw = evaluate_model(trained, split, settings.imgsz, row.channels)
             rec = {"row": row.name, "seed": seed, **asdict(row), **metrics}
             np.save(run_dir / "box_precision.npy", raw["box_precision"])
