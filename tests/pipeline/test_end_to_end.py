@@ -45,7 +45,8 @@ def test_accuracy_bars_on_heldout_frames(heldout):
 def test_3d_points_match_generator_ground_truth(heldout):
     frames, results = heldout
     for f, r in zip(frames, results, strict=True):
-        assert np.all(r.xyz_base[np.isfinite(r.xyz_base)] == r.xyz_camera[np.isfinite(r.xyz_camera)])
+        # No hand-eye given: the base frame is the camera frame.
+        np.testing.assert_array_equal(r.xyz_base, r.xyz_camera)
         gt = synth_ground_truth(f)
         ordered = r.harvest_sequence
         if ordered.size == 0 or not gt.keypoint_visible.any():
@@ -57,7 +58,8 @@ def test_3d_points_match_generator_ground_truth(heldout):
         # Harvest order is nearest first and every target lies in the working distance.
         dist = r.distance_m[ordered]
         assert np.all(np.diff(dist) >= 0)
-        assert np.all((r.depth_m[np.isfinite(r.depth_m)] >= 0.3) & (r.depth_m[np.isfinite(r.depth_m)] <= 1.0))
+        z = r.depth_m[np.isfinite(r.depth_m)]
+        assert np.all((z >= 0.3) & (z <= 1.0))
 
 
 @pytest.mark.slow
