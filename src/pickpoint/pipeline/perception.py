@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from pickpoint.errors import CalibrationError, ConfigError, PickpointError, ShapeError
@@ -143,11 +144,11 @@ class HarvestPerception:
                 frame = RGBDFrame(frame.color, frame.depth, rig, frame.frame_id)
             frame = frame.registered()
             depth = frame.depth
-            h, w = frame.shape
-            x = np.empty((h, w, self.channels), np.uint8)
-            x[..., :3] = frame.color[..., ::-1]  # R, G, B -> B, G, R as the dataloader reads
-            if self.channels == 4:
+            if self.channels == 4:  # R, G, B -> B, G, R, D as the dataloader reads our PNGs
+                x = cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGRA)
                 x[..., 3] = encode_depth(depth, self.config.near_mm, self.config.far_mm)
+            else:
+                x = cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR)
             return x, depth, rig
         arr = np.asarray(frame)
         if arr.ndim != 3 or arr.shape[2] not in (3, 4) or arr.dtype != np.uint8:

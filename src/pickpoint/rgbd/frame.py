@@ -6,7 +6,9 @@ depth is taken as metres (ROS ``32FC1`` convention, NaN/inf = no reading) and co
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import cv2
@@ -135,8 +137,11 @@ class RGBDFrame:
         Depth files: 16-bit PNG or TIFF, or ``.npy`` (uint16 raw units or float metres). Raw
         integer units are scaled to millimetres by ``rig.depth_scale`` when a rig is given.
         """
+        # The two decodes run side by side (OpenCV releases the GIL while decoding).
+        scale = rig.depth_scale if rig else 0.001
+        pending_depth = _io_pool().submit(read_depth, depth_path, scale)
         color = read_color(color_path)
-        depth = read_depth(depth_path, depth_scale=rig.depth_scale if rig else 0.001)
+        depth = pending_depth.result()
         fid = Path(color_path).stem if frame_id is None else frame_id
         try:
             return cls(color, depth, rig, fid)
@@ -149,6 +154,11 @@ class RGBDFrame:
         if not cv2.imwrite(str(color_path), cv2.cvtColor(self.color, cv2.COLOR_RGB2BGR)):
             raise FileFormatError(f"{color_path}: OpenCV could not write the colour image")
         write_depth(depth_path, self.depth)
+
+
+@lru_cache(maxsize=1)
+def _io_pool() -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(max_workers=2, thread_name_prefix="pickpoint-io")
 
 
 def read_color(path: str | Path) -> np.ndarray:
