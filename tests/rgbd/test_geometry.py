@@ -74,3 +74,18 @@ def test_box_depth_percentile_on_crafted_box():
         box_depth(depth, [5, 5, 15, 15], 101)
     with pytest.raises(ShapeError, match="box"):
         box_depth(depth, [5, 5, 15], 50)
+
+
+def test_surface_depth_removes_the_noise_bias_of_a_low_percentile():
+    from pickpoint.rgbd import surface_depth
+
+    rng = np.random.default_rng(0)
+    depth = np.full((21, 21), 950, np.uint16)  # background row
+    stem = np.rint(rng.normal(520.0, 6.0, (21, 11))).astype(np.uint16)  # stalk + ToF noise
+    depth[:, 5:16] = stem
+    depth[0, :3] = 0  # holes are ignored
+    box = [0, 0, 21, 21]
+    assert abs(surface_depth(depth, box, 10, 20) - 520.0) <= 2.0
+    assert box_depth(depth, box, 10) < 516.0  # the plain low percentile sits ~0.8 sigma short
+    assert box_depth(depth, box, 90) == 950.0  # high percentiles are the background
+    assert np.isnan(surface_depth(np.zeros((4, 4), np.uint16), [0, 0, 4, 4]))

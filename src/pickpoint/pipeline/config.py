@@ -25,10 +25,15 @@ class PerceptionConfig:
         imgsz: network input size; ``None`` takes the size the checkpoint was trained at
             (640 for a model without training arguments).
         conf, iou: detection confidence and NMS IoU thresholds (Ultralytics ``predict``).
+            ``conf`` 0.4 is the shipped model's operating point, chosen for the best F1 of
+            pickable bunches on a calibration set (generator seed 3; docs/model-card.md).
         keypoint_conf: picking points with lower keypoint confidence are reported as missing.
         depth_percentile: percentile of the valid depths in the window around the picking
-            point (seed 002 §2.2.4 takes a CDF percentile; the low default picks the stem in
+            point (seed 002 §2.2.4 takes a CDF percentile; the low default finds the stem in
             front of the background, see docs/decisions.md).
+        surface_margin_mm: when set, the point's depth is the median of the window's depths
+            within this margin of that percentile (:func:`pickpoint.rgbd.surface_depth`),
+            which removes the noise bias of a low percentile; ``None``: the plain percentile.
         depth_window_px: half-size of that window, pixels at the frame's resolution.
         box_depth_percentile: percentile of the box depths for targets without a point.
         ordering: harvest-order strategy, a name in ``pickpoint.pipeline.ordering.STRATEGIES``.
@@ -39,10 +44,11 @@ class PerceptionConfig:
     near_mm: float = NEAR_MM
     far_mm: float = FAR_MM
     imgsz: int | None = None
-    conf: float = 0.25
+    conf: float = 0.4
     iou: float = 0.7
     keypoint_conf: float = 0.0
     depth_percentile: float = 10.0
+    surface_margin_mm: float | None = 20.0
     depth_window_px: int = 4
     box_depth_percentile: float = 50.0
     ordering: str = "nearest"

@@ -26,7 +26,7 @@ from pickpoint.pipeline.result import HarvestResult
 from pickpoint.rgbd.camera import CameraRig
 from pickpoint.rgbd.encode import decode_depth, encode_depth, to_network_order
 from pickpoint.rgbd.frame import RGBDFrame
-from pickpoint.rgbd.geometry import back_project, box_depth, transform_points
+from pickpoint.rgbd.geometry import back_project, box_depth, surface_depth, transform_points
 
 __all__ = ["HarvestPerception", "DepthRequiredError", "model_channels"]
 
@@ -237,7 +237,12 @@ class HarvestPerception:
                 if np.isfinite(pick_xy[i, 0]):
                     u, v = pick_xy[i] - 0.5  # corner-origin -> pixel-centre coordinates
                     win = [u - w, v - w, u + w + 1, v + w + 1]
-                    z = box_depth(depth_mm, win, cfg.depth_percentile, near_mm=1)
+                    if cfg.surface_margin_mm is None:
+                        z = box_depth(depth_mm, win, cfg.depth_percentile, near_mm=1)
+                    else:
+                        z = surface_depth(
+                            depth_mm, win, cfg.depth_percentile, cfg.surface_margin_mm
+                        )
                 else:
                     z = box_depth(depth_mm, xyxy[i], cfg.box_depth_percentile, near_mm=1)
                 depth_m[i] = z / 1000.0

@@ -18,7 +18,14 @@ from pickpoint.rgbd.encode import (
     write_rgbd_png,
 )
 from pickpoint.rgbd.frame import RGBDFrame, depth_to_mm, read_color, read_depth, write_depth
-from pickpoint.rgbd.geometry import back_project, box_depth, point_cloud, project, transform_points
+from pickpoint.rgbd.geometry import (
+    back_project,
+    box_depth,
+    point_cloud,
+    project,
+    surface_depth,
+    transform_points,
+)
 from pickpoint.rgbd.normals import normal_angle, normal_angle_image, normals_from_depth
 from pickpoint.rgbd.registration import register_depth
 from pickpoint.rgbd.roi import (
@@ -60,6 +67,7 @@ __all__ = [
     "rgb_to_lab",
     "roi_mask",
     "roi_patches",
+    "surface_depth",
     "to_network_order",
     "transform_points",
     "write_depth",

@@ -17,6 +17,7 @@ __all__ = [
     "transform_points",
     "point_cloud",
     "box_depth",
+    "surface_depth",
 ]
 
 
@@ -147,3 +148,28 @@ def box_depth(
     if vals.size == 0:
         return float("nan")
     return float(np.percentile(vals, percentile))
+
+
+def surface_depth(
+    depth_mm: np.ndarray,
+    box_xyxy: np.ndarray,
+    percentile: float = 10.0,
+    margin_mm: float = 20.0,
+) -> float:
+    """Depth of the nearest surface in a box: the median of the valid depths within
+    ``margin_mm`` of the box's ``percentile``-th depth.
+
+    For a small window around a picking point on a thin stalk, seed 002 §2.2.4's plain
+    percentile is either pulled to the background (high percentiles) or biased towards the
+    camera by sensor noise (low percentiles: the 10th percentile of N(z, sigma) is z - 1.3
+    sigma). Anchoring at a low percentile and taking the median of the surface found there
+    removes both; on pickpoint's synthetic ToF depth it halves the depth error at the true
+    point (docs/decisions.md).
+
+    Returns:
+        Millimetres (float), NaN when the box holds no valid reading.
+    """
+    anchor = box_depth(depth_mm, box_xyxy, percentile)
+    if not np.isfinite(anchor):
+        return anchor
+    return box_depth(depth_mm, box_xyxy, 50.0, near_mm=1, far_mm=anchor + margin_mm)
