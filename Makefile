@@ -28,15 +28,22 @@ lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
 
-# Retrain the shipped default model exactly as docs/model-card.md records (CPU: about an hour).
+# Retrain the shipped default model exactly as docs/model-card.md records (CPU: about 75 min).
+DS := datasets/synth-s0
 default-model: $(STAMP)
-	$(BIN)/pickpoint synth --out datasets/synth-s0 --n 700 --seed 0 --size 640x480 --split 8:1:1
-	$(BIN)/pickpoint train --model starbl-yolo --data datasets/synth-s0/data.yaml --epochs 30 \
-	    --imgsz 256 --batch 16 --workers 2 --lr0 0.01 --seed 0 --project $(CURDIR)/runs/train \
+	$(BIN)/pickpoint synth --out $(DS) --n 700 --seed 0 --size 640x480 --split 8:1:1 --overwrite
+	$(BIN)/pickpoint train --model starbl-yolo --data $(DS)/data.yaml --epochs 30 --imgsz 256 \
+	    --batch 16 --workers 2 --lr0 0.01 --seed 0 --project $(CURDIR)/runs/train \
 	    --name default-s0 --set close_mosaic=8 --set exist_ok=True
+	$(BIN)/pickpoint train --model runs/train/default-s0/weights/best.pt --data $(DS)/data.yaml \
+	    --epochs 25 --imgsz 256 --batch 16 --workers 2 --optimizer SGD --lr0 0.005 --seed 0 \
+	    --project $(CURDIR)/runs/train --name default-s0-ft --set close_mosaic=12 \
+	    --set warmup_epochs=1 --set momentum=0.937 --set weight_decay=0.0005 --set cache=ram \
+	    --set exist_ok=True
 	mkdir -p src/pickpoint/weights
-	cp runs/train/default-s0/weights/best.pt src/pickpoint/weights/starbl-yolo-synth.pt
-	$(BIN)/python scripts/model_card.py src/pickpoint/weights/starbl-yolo-synth.pt
+	cp runs/train/default-s0-ft/weights/best.pt src/pickpoint/weights/starbl-yolo-synth.pt
+	$(BIN)/python scripts/model_card.py src/pickpoint/weights/starbl-yolo-synth.pt \
+	    --train-run runs/train/default-s0-ft
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info src/*.egg-info
