@@ -150,6 +150,9 @@ Size: {m["params_m"]:.3f} M parameters (fused), {m["gflops"]:.1f} GFLOPs at 640 
 Reproduce these numbers: `python scripts/model_card.py {weights.relative_to(ROOT) if weights.is_relative_to(ROOT) else weights}`
 (also writes `docs/results/default-model.json`).
 """
+    notes = ROOT / "docs" / "model-card-notes.md"
+    if notes.is_file():  # hand-written caveats, kept beside the generated numbers
+        card += "\n" + notes.read_text()
     Path(args.out).write_text(card)
     print(json.dumps(m, indent=2))
 
