@@ -28,7 +28,7 @@ def test_aggregate_mean_and_std_over_seeds():
 
 
 @pytest.mark.slow
-def test_compare_runner_writes_every_table_and_plot(tmp_path):
+def test_compare_runner_writes_every_table_and_plot(tmp_path, capsys):
     data = tmp_path / "ds"
     assert main(["synth", "--out", str(data), "--n", "4", "--seed", "0", "--size", "160x120",
                  "--split", "2:1:1"]) == 0  # fmt: skip
@@ -49,3 +49,8 @@ def test_compare_runner_writes_every_table_and_plot(tmp_path):
     assert main(["experiment", "compare", "--models", "yolov8n-pose-rgbd", "starbl-yolo",
                  "--data", str(data / "data.yaml"), "--epochs", "1", "--imgsz", "64",
                  "--batch", "2", "--out", str(out)]) == 0  # fmt: skip
+    # ... but not under other settings, which would mix schedules in one table.
+    code = main(["experiment", "compare", "--models", "starbl-yolo", "--data",
+                 str(data / "data.yaml"), "--epochs", "2", "--imgsz", "64", "--batch", "2",
+                 "--out", str(out)])  # fmt: skip
+    assert code == 2 and "other settings" in capsys.readouterr().err

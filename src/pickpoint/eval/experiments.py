@@ -192,6 +192,19 @@ def run_rows(
 
     out = Path(out).resolve()  # Ultralytics puts a relative project under runs/<task>/
     out.mkdir(parents=True, exist_ok=True)
+    # Finished rows are only reused under identical settings: mixing schedules in one table
+    # would compare unlike with unlike.
+    stamp = out / "settings.json"
+    current = {**asdict(settings), "data": str(Path(data_yaml).resolve())}
+    if stamp.is_file():
+        earlier = json.loads(stamp.read_text())
+        if earlier != json.loads(json.dumps(current)):
+            raise ConfigError(
+                f"{out} holds runs made with other settings ({earlier}); use another --out "
+                "or the same settings"
+            )
+    else:
+        stamp.write_text(json.dumps(current, indent=2))
     yamls = {
         ch: absolute_data_yaml(data_yaml, out / f"data_{ch}ch.yaml", channels=ch) for ch in (3, 4)
     }
