@@ -83,3 +83,16 @@ def test_rgb_model_runs_without_depth():
     p = HarvestPerception(model, config=PerceptionConfig(imgsz=160))
     res = p(np.zeros((120, 160, 3), np.uint8), frame_id="rgb")
     assert p.channels == 3 and res.frame_id == "rgb" and set(res.timings_ms) >= {"model", "3d"}
+
+
+def test_depth_window_widens_when_the_stalk_has_no_reading(untrained, rig):
+    depth = np.zeros((480, 640), np.uint16)  # background beyond range: no reading
+    depth[70:90, 140:145] = 560  # a reading 12 px right of the point, outside the 9x9 window
+    pred = fake_results([[100, 50, 160, 150, 0.9, 0]], [[[129.5, 80.5, 0.9]]])
+    grown = HarvestPerception(untrained, rig).postprocess(pred, depth, rig, 640, 480)
+    assert grown.depth_m[0] == pytest.approx(0.56) and grown.order[0] == 0
+    fixed = HarvestPerception(untrained, rig, config=PerceptionConfig(depth_window_growth=1))
+    res = fixed.postprocess(pred, depth, rig, 640, 480)
+    assert np.isnan(res.depth_m[0]) and res.order[0] == -1  # kept, reported without 3D
+    with pytest.raises(ConfigError, match="growth"):
+        PerceptionConfig(depth_window_growth=0)

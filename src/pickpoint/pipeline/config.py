@@ -35,6 +35,8 @@ class PerceptionConfig:
             within this margin of that percentile (:func:`pickpoint.rgbd.surface_depth`),
             which removes the noise bias of a low percentile; ``None``: the plain percentile.
         depth_window_px: half-size of that window, pixels at the frame's resolution.
+        depth_window_growth: how many window sizes (x1, x2, x4) to try before a picking point
+            is reported without depth; 1 disables the widening.
         box_depth_percentile: percentile of the box depths for targets without a point.
         ordering: harvest-order strategy, a name in ``pickpoint.pipeline.ordering.STRATEGIES``.
         pickable_names: class names that are pickable targets.
@@ -50,6 +52,7 @@ class PerceptionConfig:
     depth_percentile: float = 10.0
     surface_margin_mm: float | None = 20.0
     depth_window_px: int = 4
+    depth_window_growth: int = 3
     box_depth_percentile: float = 50.0
     ordering: str = "nearest"
     pickable_names: tuple[str, ...] = ("pickable",)
@@ -64,6 +67,8 @@ class PerceptionConfig:
         for name in ("depth_percentile", "box_depth_percentile"):
             if not 0.0 <= getattr(self, name) <= 100.0:
                 raise ConfigError(f"PerceptionConfig.{name} must be in [0, 100]")
+        if not 1 <= self.depth_window_growth <= 3:
+            raise ConfigError("PerceptionConfig.depth_window_growth must be 1, 2 or 3")
         if self.depth_window_px < 0 or (self.imgsz is not None and self.imgsz < 32):
             raise ConfigError("depth_window_px must be >= 0 and imgsz >= 32")
         from pickpoint.pipeline.ordering import STRATEGIES

@@ -236,13 +236,19 @@ class HarvestPerception:
             for i in range(n):  # N targets per frame (a handful), not pixels
                 if np.isfinite(pick_xy[i, 0]):
                     u, v = pick_xy[i] - 0.5  # corner-origin -> pixel-centre coordinates
-                    win = [u - w, v - w, u + w + 1, v + w + 1]
-                    if cfg.surface_margin_mm is None:
-                        z = box_depth(depth_mm, win, cfg.depth_percentile, near_mm=1)
-                    else:
-                        z = surface_depth(
-                            depth_mm, win, cfg.depth_percentile, cfg.surface_margin_mm
-                        )
+                    z = float("nan")
+                    # A thin stalk often has no reading at all (ToF edge and flying-pixel
+                    # dropout, background beyond range): widen the window up to 4x first.
+                    for r in (w, 2 * w, 4 * w)[: cfg.depth_window_growth]:
+                        win = [u - r, v - r, u + r + 1, v + r + 1]
+                        if cfg.surface_margin_mm is None:
+                            z = box_depth(depth_mm, win, cfg.depth_percentile, near_mm=1)
+                        else:
+                            z = surface_depth(
+                                depth_mm, win, cfg.depth_percentile, cfg.surface_margin_mm
+                            )
+                        if np.isfinite(z):
+                            break
                 else:
                     z = box_depth(depth_mm, xyxy[i], cfg.box_depth_percentile, near_mm=1)
                 depth_m[i] = z / 1000.0
