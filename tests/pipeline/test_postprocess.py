@@ -96,3 +96,14 @@ def test_depth_window_widens_when_the_stalk_has_no_reading(untrained, rig):
     assert np.isnan(res.depth_m[0]) and res.order[0] == -1  # kept, reported without 3D
     with pytest.raises(ConfigError, match="growth"):
         PerceptionConfig(depth_window_growth=0)
+
+
+def test_same_bunch_detected_twice_is_merged_in_3d(untrained, rig):
+    depth = np.full((480, 640), 600, np.uint16)
+    # Two pickable boxes (IoU < 0.7, so NMS kept both) whose points are 1 px apart at 0.6 m.
+    pred = fake_results([[100, 50, 160, 150, 0.6, 0], [95, 45, 150, 130, 0.9, 0]],
+                        [[[130.5, 60.5, 0.9]], [[131.5, 60.5, 0.9]]])  # fmt: skip
+    res = HarvestPerception(untrained, rig).postprocess(pred, depth, rig, 640, 480)
+    assert len(res) == 1 and res.confidence[0] == pytest.approx(0.9)
+    keep_all = HarvestPerception(untrained, rig, config=PerceptionConfig(merge_radius_mm=None))
+    assert len(keep_all.postprocess(pred, depth, rig, 640, 480)) == 2

@@ -38,6 +38,8 @@ class PerceptionConfig:
         depth_window_growth: how many window sizes (x1, x2, x4) to try before a picking point
             is reported without depth; 1 disables the widening.
         box_depth_percentile: percentile of the box depths for targets without a point.
+        merge_radius_mm: a pickable target whose picking point lies this close (3D) to a more
+            confident one's is the same bunch detected twice and is removed; ``None`` keeps all.
         ordering: harvest-order strategy, a name in ``pickpoint.pipeline.ordering.STRATEGIES``.
         pickable_names: class names that are pickable targets.
         device: torch device for the model (``"cpu"``, ``"0"``...).
@@ -54,6 +56,7 @@ class PerceptionConfig:
     depth_window_px: int = 4
     depth_window_growth: int = 3
     box_depth_percentile: float = 50.0
+    merge_radius_mm: float | None = 15.0
     ordering: str = "nearest"
     pickable_names: tuple[str, ...] = ("pickable",)
     device: str = "cpu"

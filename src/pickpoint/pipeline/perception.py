@@ -63,6 +63,26 @@ def _load_model(model: Any) -> tuple[Any, str]:
     return model, Path(str(name)).stem
 
 
+def _duplicates(
+    xyz: np.ndarray, conf: np.ndarray, pickable: np.ndarray, radius_mm: float | None
+) -> np.ndarray:
+    """(N,) bool: pickable targets whose picking point lies within ``radius_mm`` of a more
+    confident pickable target's point - the same bunch detected twice with boxes that NMS
+    (IoU 0.7) kept apart. Only targets with a 3D point take part."""
+    dup = np.zeros(xyz.shape[0], dtype=bool)
+    if radius_mm is None:
+        return dup
+    idx = np.flatnonzero(pickable & np.isfinite(xyz[:, 0]))
+    idx = idx[np.argsort(-conf[idx], kind="stable")]
+    kept: list[int] = []
+    for i in idx:  # a handful of targets per frame
+        if kept and np.min(np.linalg.norm(xyz[kept] - xyz[i], axis=1)) * 1000.0 < radius_mm:
+            dup[i] = True
+        else:
+            kept.append(i)
+    return dup
+
+
 def _train_imgsz(model: Any) -> int:
     ckpt = getattr(model, "ckpt", None) or {}
     args = ckpt.get("train_args", {}) if isinstance(ckpt, dict) else {}
@@ -258,7 +278,7 @@ class HarvestPerception:
                     xyz[ok] = back_project(pick_xy[ok] - 0.5, depth_m[ok], rig.color)
         z_mm = depth_m * 1000.0
         out_of_range = np.isfinite(z_mm) & ((z_mm < cfg.near_mm) | (z_mm > cfg.far_mm))
-        keep = ~out_of_range
+        keep = ~out_of_range & ~_duplicates(xyz, conf, pick, cfg.merge_radius_mm)
         xyz_base = np.full_like(xyz, np.nan)
         good = np.isfinite(xyz[:, 0])
         if good.any():
