@@ -72,7 +72,6 @@ def run_harvest_demo(
 ):
     """Generate scenes, detect, score against ground truth; returns (results, score, lines)."""
     import cv2
-    import numpy as np
 
     from pickpoint.data.synth import SceneGenerator
     from pickpoint.pipeline import HarvestPerception, draw_result
@@ -108,7 +107,6 @@ def run_harvest_demo(
                 lines.append(f"    #{rank + 1} pick at ({x:.0f}, {y:.0f}, {z:.0f}) mm, conf "
                              f"{res.confidence[k]:.2f}")  # fmt: skip
     score = score_results(results, gts)
-    del np
     return results, score, lines
 
 

@@ -12,6 +12,7 @@ import yaml
 
 from pickpoint.errors import FileFormatError
 from pickpoint.eval.instances import Instances
+from pickpoint.files import read_yaml
 
 __all__ = ["SplitData", "load_split", "resolve_data_yaml"]
 
@@ -26,12 +27,7 @@ def resolve_data_yaml(path: str | Path) -> tuple[dict[str, Any], Path]:
     directory, so :func:`absolute_data_yaml` writes a copy with the root made absolute.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileFormatError(f"{path}: data.yaml not found")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise FileFormatError(f"{path}: not valid YAML ({exc})") from exc
+    data = read_yaml(path, "data.yaml")
     if not isinstance(data, dict):
         raise FileFormatError(f"{path}: expected a mapping")
     root = Path(data.get("path") or ".")

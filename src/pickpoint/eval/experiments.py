@@ -208,9 +208,7 @@ def run_rows(
     yamls = {
         ch: absolute_data_yaml(data_yaml, out / f"data_{ch}ch.yaml", channels=ch) for ch in (3, 4)
     }
-    split = load_split(yamls[4], "test")
-    if not split.images:
-        raise ConfigError(f"{data_yaml}: the test split is empty")
+    split: SplitData | None = None  # read on first evaluation, not for a report-only pass
     records = []
     total = len(rows) * len(seeds)
     k = 0
@@ -242,6 +240,10 @@ def run_rows(
                     name=run_dir.name, exist_ok=True, plots=False, val=False, verbose=False,
                     kpt_loss=row.kpt_loss, **settings.extra,
                 )  # fmt: skip
+            if split is None:
+                split = load_split(yamls[4], "test")
+                if not split.images:
+                    raise ConfigError(f"{data_yaml}: the test split is empty")
             trained = PickpointYOLO(str(last))
             metrics, raw = evaluate_model(trained, split, settings.imgsz, row.channels)
             rec = {"row": row.name, "seed": seed, **asdict(row), **metrics}

@@ -15,17 +15,11 @@ def load_hand_eye(path: str | Path):
     """Read ``T_base_camera`` (4x4, metres) from YAML/JSON: a bare 4x4 list or a mapping with
     key ``T_base_camera``."""
     import numpy as np
-    import yaml
 
-    from pickpoint.errors import CalibrationError, FileFormatError
+    from pickpoint.errors import CalibrationError
+    from pickpoint.files import read_yaml
 
-    path = Path(path)
-    if not path.is_file():
-        raise FileFormatError(f"{path}: hand-eye file not found")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise FileFormatError(f"{path}: not valid YAML/JSON ({exc})") from exc
+    data = read_yaml(path, "hand-eye file")
     if isinstance(data, dict):
         data = data.get("T_base_camera")
     T = np.asarray(data, dtype=np.float64) if data is not None else np.zeros(0)

@@ -6,9 +6,8 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from pickpoint.errors import ConfigError, FileFormatError
+from pickpoint.errors import ConfigError
+from pickpoint.files import read_yaml
 from pickpoint.rgbd.encode import FAR_MM, NEAR_MM
 
 __all__ = ["PerceptionConfig"]
@@ -97,13 +96,7 @@ class PerceptionConfig:
 
     @classmethod
     def load(cls, path: str | Path) -> PerceptionConfig:
-        path = Path(path)
-        if not path.is_file():
-            raise FileFormatError(f"{path}: config file not found")
-        try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise FileFormatError(f"{path}: not valid YAML ({exc})") from exc
+        data = read_yaml(path, "config file") or {}
         try:
             return cls.from_dict(data)
         except ConfigError as exc:

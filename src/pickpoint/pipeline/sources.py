@@ -13,11 +13,8 @@ Accepted ``SOURCE``:
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-
-import cv2
 
 from pickpoint.errors import FileFormatError
 
@@ -42,11 +39,6 @@ def _find_depth(stem_path: Path) -> Path | None:
         if cand.is_file():
             return cand
     return None
-
-
-def _is_four_channel(path: Path) -> bool:
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    return img is not None and img.ndim == 3 and img.shape[2] == 4
 
 
 def discover(
@@ -84,10 +76,3 @@ def discover(
             "folders, or 4-channel PNGs)"
         )
     return specs, rig
-
-
-def iter_missing_depth(specs: list[FrameSpec]) -> Iterator[FrameSpec]:
-    """Pairs whose colour image has no depth file beside it."""
-    for s in specs:
-        if s.depth is None and not _is_four_channel(s.color):
-            yield s

@@ -149,15 +149,10 @@ def write_data_yaml(
 
 def read_data_yaml(path: str | Path) -> dict[str, Any]:
     """Read and validate ``data.yaml``: ``names`` becomes a list, ``kpt_shape`` a tuple."""
-    import yaml
+    from pickpoint.files import read_yaml
 
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise FileFormatError(f"{path}: cannot read ({exc})") from None
-    except yaml.YAMLError as exc:
-        raise FileFormatError(f"{path}: not valid YAML ({exc})") from None
+    data = read_yaml(path, "data.yaml")
     if not isinstance(data, dict):
         raise FileFormatError(f"{path}: expected a mapping at the top level")
     names = data.get("names")

@@ -1,0 +1,28 @@
+import pytest
+
+from pickpoint.errors import ConfigError, FileFormatError
+from pickpoint.files import read_yaml
+from pickpoint.pipeline import PerceptionConfig
+
+
+def test_read_yaml_values_and_errors(tmp_path):
+    (tmp_path / "ok.yaml").write_text("a: 1\nb: [2, 3]\n")
+    assert read_yaml(tmp_path / "ok.yaml") == {"a": 1, "b": [2, 3]}
+    (tmp_path / "ok.json").write_text('{"a": 1}')
+    assert read_yaml(tmp_path / "ok.json") == {"a": 1}
+    with pytest.raises(FileFormatError, match="missing.yaml: config file not found"):
+        read_yaml(tmp_path / "missing.yaml", "config file")
+    (tmp_path / "bad.yaml").write_text("a: [1, 2\n")
+    with pytest.raises(FileFormatError, match="bad.yaml: not valid YAML"):
+        read_yaml(tmp_path / "bad.yaml")
+
+
+def test_perception_config_file(tmp_path):
+    (tmp_path / "c.yaml").write_text("conf: 0.5\nordering: top_down\n")
+    cfg = PerceptionConfig.load(tmp_path / "c.yaml")
+    assert cfg.conf == 0.5 and cfg.ordering == "top_down" and cfg.far_mm == 1000.0
+    (tmp_path / "u.yaml").write_text("confidence: 0.5\n")
+    with pytest.raises(ConfigError, match="u.yaml: unknown PerceptionConfig keys"):
+        PerceptionConfig.load(tmp_path / "u.yaml")
+    with pytest.raises(FileFormatError, match="config file not found"):
+        PerceptionConfig.load(tmp_path / "none.yaml")
