@@ -7,7 +7,7 @@ from typing import Any
 
 from pickpoint.errors import FileFormatError
 
-__all__ = ["read_yaml"]
+__all__ = ["INCOMPLETE_MARKER", "check_complete", "read_yaml"]
 
 
 def read_yaml(path: str | Path, what: str = "file") -> Any:
@@ -29,3 +29,19 @@ def read_yaml(path: str | Path, what: str = "file") -> Any:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise FileFormatError(f"{path}: not valid YAML ({exc})") from None
+
+
+#: Name of the marker file a writer (``pickpoint synth``, ``pickpoint convert``) creates in its
+#: output folder before the first file and removes after the last one. A folder that still has
+#: it was interrupted and must not be trained on or checked as if it were complete.
+INCOMPLETE_MARKER = ".pickpoint-incomplete"
+
+
+def check_complete(folder: str | Path, what: str = "dataset") -> None:
+    """Raise :class:`FileFormatError` when ``folder`` carries :data:`INCOMPLETE_MARKER`."""
+    marker = Path(folder) / INCOMPLETE_MARKER
+    if marker.exists():
+        raise FileFormatError(
+            f"{folder}: {what} is incomplete (its writer was interrupted; {INCOMPLETE_MARKER} is "
+            "still there); write it again, e.g. with --overwrite"
+        )
