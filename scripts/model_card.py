@@ -32,7 +32,13 @@ def main() -> None:
     ap.add_argument("--train-run", default="runs/train/default-s0")
     ap.add_argument("--out", default=str(ROOT / "docs" / "model-card.md"))
     ap.add_argument("--json", default=str(ROOT / "docs" / "results" / "default-model.json"))
+    ap.add_argument("--trust-checkpoint", action="store_true",
+                    help="load WEIGHTS with full trust (code in it runs; docs/trust.md)")  # fmt: skip
     args = ap.parse_args()
+    if args.trust_checkpoint:
+        import os
+
+        os.environ["PICKPOINT_TRUST_CHECKPOINTS"] = "1"
 
     from pickpoint.data.synth import SceneGenerator
     from pickpoint.eval import weight_size_mb
@@ -158,4 +164,12 @@ Reproduce these numbers: `python scripts/model_card.py {weights.relative_to(ROOT
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    from pickpoint.errors import PickpointError
+
+    try:
+        main()
+    except PickpointError as exc:  # one line, as the CLI prints it
+        print(f"model_card.py: error: {exc}", file=sys.stderr)
+        sys.exit(2)

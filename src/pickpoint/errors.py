@@ -33,3 +33,7 @@ class FileFormatError(PickpointError, OSError):
 
 class ConfigError(PickpointError, ValueError):
     """A configuration value (YAML, CLI argument, dataclass field) is out of range or unknown."""
+
+
+class CheckpointError(FileFormatError):
+    """A model checkpoint is unreadable, or refused because loading it could run code from it."""

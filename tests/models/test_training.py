@@ -122,12 +122,13 @@ def _reference(trained, tmp_path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("safe", [True, False], ids=["restricted-load", "default-load"])
-def test_checkpoints_reload_in_a_fresh_process_with_identical_outputs(trained, tmp_path, safe):
+@pytest.mark.parametrize("trust", [False, True], ids=["restricted-load", "trusted-load"])
+def test_checkpoints_reload_in_a_fresh_process_with_identical_outputs(trained, tmp_path, trust):
+    """Restricted loading is pickpoint's default; the opt-in trusted load gives the same."""
     ref = _reference(trained, tmp_path)
     env = {
         **os.environ,
-        "ULTRALYTICS_SAFE_LOAD": "1" if safe else "0",
+        "PICKPOINT_TRUST_CHECKPOINTS": "1" if trust else "0",
         "PYTHONPATH": str(ROOT / "src"),
     }
     out = subprocess.run([sys.executable, "-c", _CHILD, str(ref)], capture_output=True, text=True,

@@ -155,3 +155,24 @@ def test_import_order_cannot_break_registration():
     assert out.returncode == 0, out.stderr[-2000:]
     # mid-import: forwarding stub first, the real hook after the first model build
     assert out.stdout.split()[-4:] == ["False", "True", "CoordAtt", "True"], out.stdout
+
+
+def test_every_ultralytics_checkpoint_read_goes_through_the_wrapped_loader():
+    """pickpoint restricts loading by wrapping ``tasks.torch_safe_load`` (docs/trust.md). That
+    covers ``YOLO(path)``, training resume, validation and ``AutoBackend`` only while they all
+    reach it through ``load_checkpoint``, which must look the name up in ``tasks`` at call time."""
+    from ultralytics.engine import model as engine_model
+    from ultralytics.engine import trainer as engine_trainer
+    from ultralytics.nn.backends import pytorch as backend_pytorch
+
+    pickpoint.models.ensure_registered()
+    assert getattr(tasks.torch_safe_load, "_pickpoint_restricted", False)
+    assert "ckpt, weight = torch_safe_load(weight)" in inspect.getsource(tasks.load_checkpoint)
+    for module in (engine_model, engine_trainer, backend_pytorch):
+        src = inspect.getsource(module)
+        assert "torch.load(" not in src, f"{module.__name__} now calls torch.load directly"
+        assert "torch_safe_load" not in src.replace("load_checkpoint", ""), module.__name__
+    # the same function object is what the library resolves from either import path
+    import ultralytics.nn as unn
+
+    assert unn.load_checkpoint is tasks.load_checkpoint

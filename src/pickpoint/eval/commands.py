@@ -7,6 +7,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from pickpoint.models.checkpoints import add_trust_argument, with_trust
+
 __all__ = ["register"]
 
 
@@ -90,4 +92,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "over processes); the report then lists every finished row")  # fmt: skip
     p.add_argument("--report-only", action="store_true", help="write tables and report from the "
                    "finished runs without training")  # fmt: skip
-    p.set_defaults(func=_cmd)
+    add_trust_argument(p)
+    p.set_defaults(func=with_trust(_cmd))

@@ -165,12 +165,11 @@ class RunSettings:
 
 def _finished(last_pt: Path) -> bool:
     """True when ``last.pt`` is a completed run (Ultralytics strips it and sets epoch -1)."""
-    import torch
+    from pickpoint.models.checkpoints import load_checkpoint_dict
 
     if not last_pt.is_file():
         return False
-    ckpt = torch.load(last_pt, map_location="cpu", weights_only=False)
-    return ckpt.get("epoch", 0) == -1
+    return load_checkpoint_dict(last_pt).get("epoch", 0) == -1  # restricted loading
 
 
 def run_rows(

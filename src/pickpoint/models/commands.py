@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from pickpoint.errors import ConfigError, FileFormatError
+from pickpoint.models.checkpoints import add_trust_argument, with_trust
 
 __all__ = ["parse_sets", "register"]
 
@@ -134,25 +135,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--kpt-loss", dest="kpt_loss", choices=("oks", "l1"), help="keypoint loss")
     p.add_argument("--box-loss", dest="box_loss", choices=("ciou", "mpdiou"), help="box IoU loss")
     p.add_argument("--no-recipe", action="store_true", help="Ultralytics defaults, not the paper's")
-    p.set_defaults(func=_cmd_train)
+    add_trust_argument(p)
+    p.set_defaults(func=with_trust(_cmd_train))
 
     p = subparsers.add_parser("val", help="validate a model on a data.yaml")
     _common(p, names)
     p.add_argument("--data", required=True, help="Ultralytics data.yaml")
-    p.set_defaults(func=_cmd_val)
+    add_trust_argument(p)
+    p.set_defaults(func=with_trust(_cmd_val))
 
     p = subparsers.add_parser("predict", help="run a model on images")
     _common(p, names)
     p.add_argument("--source", required=True, help="image, folder or video")
     p.add_argument("--conf", type=float, help="confidence threshold")
     p.add_argument("--save", action="store_true", help="save annotated images")
-    p.set_defaults(func=_cmd_predict)
+    add_trust_argument(p)
+    p.set_defaults(func=with_trust(_cmd_predict))
 
     p = subparsers.add_parser("export", help="export a model (onnx, torchscript, ...)")
     _common(p, names)
     p.add_argument("--format", default="onnx", help="Ultralytics export format (default: onnx)")
     p.add_argument("--opset", type=int, help="ONNX opset")
-    p.set_defaults(func=_cmd_export)
+    add_trust_argument(p)
+    p.set_defaults(func=with_trust(_cmd_export))
 
     p = subparsers.add_parser("models", help="list packaged models with parameters and GFLOPs")
     p.add_argument("--write", metavar="PATH", help="write the table as markdown (docs/models.md)")

@@ -223,14 +223,18 @@ def create(
     scale: str | None = None,
     channels: int | None = None,
     verbose: bool = False,
+    trust_checkpoint: bool = False,
     **overrides: Any,
 ):
-    """Build packaged model ``name`` (or a YAML path) as a :class:`PickpointYOLO`.
+    """Build packaged model ``name`` (or a YAML path, or load a checkpoint) as a
+    :class:`PickpointYOLO`.
 
     Args:
         name: a name from :func:`model_names`, a Table 1 alias (``"+d+s"``) or a model YAML path.
         scale: model scale letter (default: the card's, e.g. ``n`` for StarBL-YOLO).
         channels: 3 or 4 to override the config's input.
+        trust_checkpoint: for a ``.pt``: load with full trust (code in it runs); the default is
+            restricted loading that refuses such files (docs/trust.md).
         overrides: extra top-level YAML keys, e.g. ``kpt_loss="oks"``, ``nc=3``.
 
     Example:
@@ -239,4 +243,11 @@ def create(
     """
     from pickpoint.models.trainer import PickpointYOLO
 
-    return PickpointYOLO(str(name), verbose=verbose, scale=scale, channels=channels, **overrides)
+    return PickpointYOLO(
+        str(name),
+        verbose=verbose,
+        scale=scale,
+        channels=channels,
+        trust_checkpoint=trust_checkpoint,
+        **overrides,
+    )

@@ -16,9 +16,10 @@ not; instead (issue 4 §1):
    attributes ``i``, ``f``, ``type``, ``np``.
 
 The hook is a wrapper around ``ultralytics.nn.tasks.parse_model`` set by :func:`install`, which
-also registers every pickpoint class with ``torch.serialization.add_safe_globals`` so that
-checkpoints load under Ultralytics' restricted (``weights_only``) loading. No Ultralytics file is
-edited and the original parser always builds the model.
+also registers every pickpoint class with ``torch.serialization.add_safe_globals`` and wraps
+``ultralytics.nn.tasks.torch_safe_load`` so that every checkpoint loads under Ultralytics'
+restricted (``weights_only``) loading by default (:mod:`pickpoint.models.checkpoints`,
+docs/trust.md). No Ultralytics file is edited and the original parser always builds the model.
 
 When it runs: importing :mod:`pickpoint.models` calls :func:`activate`, which installs at once if
 Ultralytics is loaded, else the moment ``ultralytics.nn.tasks`` finishes importing (a one-shot
@@ -317,9 +318,13 @@ def install() -> None:
     current = tasks.parse_model
     if not getattr(current, "_pickpoint_hook", False):
         tasks.parse_model = _make_parse_model(getattr(current, "_pickpoint_original", current))
-    stub = getattr(tasks.torch_safe_load, "_pickpoint_stub_for", None)
-    if stub is not None:
-        tasks.torch_safe_load = stub
+    load = tasks.torch_safe_load
+    load = getattr(load, "_pickpoint_stub_for", None) or load
+    if not getattr(load, "_pickpoint_restricted", False):
+        from pickpoint.models.checkpoints import make_restricted_loader
+
+        load = make_restricted_loader(load)
+    tasks.torch_safe_load = load
     torch.serialization.add_safe_globals(safe_classes())
 
 

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,7 @@ from ultralytics.models.yolo.pose import PoseTrainer
 from ultralytics.nn.tasks import guess_model_task, yaml_model_load
 from ultralytics.utils import RANK
 
-from pickpoint.errors import ConfigError, FileFormatError, ShapeError
+from pickpoint.errors import CheckpointError, ConfigError, FileFormatError, ShapeError
 from pickpoint.models.factory import MODELS, cfg_path, load_cfg, resolve
 from pickpoint.models.losses import check_loss_names
 from pickpoint.models.nets import PickpointDetectionModel, PickpointPoseModel
@@ -188,6 +189,8 @@ class PickpointYOLO(YOLO):
     Args:
         model: packaged name, YAML path or checkpoint path.
         scale, channels: see :func:`pickpoint.models.factory.load_cfg` (YAMLs only).
+        trust_checkpoint: load a ``.pt`` with full trust (``weights_only=False``): code in the
+            file runs. Default: restricted loading (:mod:`pickpoint.models.checkpoints`).
         cfg_overrides: top-level YAML keys to override (YAMLs only), e.g. ``kpt_loss="oks"``.
     """
 
@@ -199,6 +202,7 @@ class PickpointYOLO(YOLO):
         *,
         scale: str | None = None,
         channels: int | None = None,
+        trust_checkpoint: bool = False,
         **cfg_overrides: Any,
     ) -> None:
         self._pp_build = {
@@ -223,16 +227,18 @@ class PickpointYOLO(YOLO):
             self._pp_build["name"] = self.card.name
             model = cfg_path(self.card.name)
         elif text.lower().endswith(".pt") and not Path(text).is_file():
-            raise FileFormatError(
-                f"checkpoint {text} does not exist (pickpoint never downloads weights)"
-            )
+            why = "is not a file" if Path(text).exists() else "does not exist"
+            raise CheckpointError(f"checkpoint {text} {why} (pickpoint never downloads weights)")
         if (scale or channels or cfg_overrides) and not str(model).lower().endswith(
             (".yaml", ".yml")
         ):
             raise ConfigError(
                 "scale/channels/config overrides apply to model YAMLs, not to checkpoints"
             )
-        super().__init__(model, task=task, verbose=verbose)
+        from pickpoint.models.checkpoints import trust_checkpoints
+
+        with trust_checkpoints(True) if trust_checkpoint else contextlib.nullcontext():
+            super().__init__(model, task=task, verbose=verbose)
 
     @property
     def task_map(self) -> dict[str, dict[str, Any]]:
@@ -264,6 +270,22 @@ class PickpointYOLO(YOLO):
         self.model.task = self.task
         self.model_name = cfg
 
+    def _check_data(self, data: Any) -> None:
+        """:func:`pickpoint.models.datacheck.check_data_yaml` with this model's channels."""
+        from pickpoint.models.datacheck import check_data_yaml
+
+        if not str(data).lower().endswith((".yaml", ".yml")):
+            raise FileFormatError(f"data config {data}: expected a data.yaml path")
+        yaml = getattr(self.model, "yaml", None)
+        want = yaml.get("channels") if isinstance(yaml, dict) else None
+        check_data_yaml(data, channels=int(want) if want else None, task=self.task)
+
+    def val(self, validator: Any = None, **kwargs: Any):
+        """Ultralytics ``val`` after :meth:`_check_data` of ``data`` (when given)."""
+        if kwargs.get("data") is not None:
+            self._check_data(kwargs["data"])
+        return super().val(validator=validator, **kwargs)
+
     def train(self, trainer: Any = None, *, recipe: bool = True, **kwargs: Any):
         """Train with the paper's recipe as defaults (``recipe=False`` for Ultralytics' defaults).
 
@@ -291,12 +313,8 @@ class PickpointYOLO(YOLO):
         if recipe and self.card is not None:
             kwargs = {**self.card.recipe, **kwargs}
         data = kwargs.get("data")
-        if (
-            data is not None
-            and str(data).lower().endswith((".yaml", ".yml"))
-            and not Path(str(data)).is_file()
-        ):
-            raise FileFormatError(f"data config {data} does not exist")
+        if data is not None and not kwargs.get("resume"):
+            self._check_data(data)
         base = trainer or self._smart_load("trainer")
         cfg = copy.deepcopy(yaml) if yaml is not None and not self.ckpt else None
 
