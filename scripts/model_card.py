@@ -133,7 +133,7 @@ Last epoch (Ultralytics' own validation on the 70 val frames): box mAP50
 Whole pipeline (`HarvestPerception`, conf 0.25, IoU >= 0.5 matching, depth: 10th percentile in a
 9x9 window at the point):
 
-| metric | value | bar (issue 6) |
+| metric | value | target |
 |---|---|---|
 | pickable precision | {score.pickable_precision:.3f} | >= 0.9 |
 | pickable recall | {score.pickable_recall:.3f} | >= 0.9 |
@@ -143,12 +143,20 @@ Whole pipeline (`HarvestPerception`, conf 0.25, IoU >= 0.5 matching, depth: 10th
 
 Bars met: **{"yes" if bar_ok else "no"}**.
 
-COCO-protocol metrics of the model on the same frames (seed 000 Table 1 columns; sigma 1, see
-docs/decisions.md):
+COCO-protocol metrics of the model on the same frames (seed 000 Table 1 columns; PP-mAP with
+Ultralytics' sigma 1 for comparability with the paper, see docs/decisions.md):
 
 | P-mAP50 | P-mAP50-95 | NP-mAP50 | NP-mAP50-95 | PP-mAP50 | PP-mAP50-95 | RMSE px | R² | within 40 px |
 |---|---|---|---|---|---|---|---|---|
 | {m["p_map50"]:.3f} | {m["p_map50_95"]:.3f} | {m["np_map50"]:.3f} | {m["np_map50_95"]:.3f} | {m["pp_map50"]:.3f} | {m["pp_map50_95"]:.3f} | {m["rmse_px"]:.2f} | {m["r2"]:.4f} | {m["within_40px"]:.3f} |
+
+Strict picking-point measures (sigma 1 scores 0.2-0.4 PP-mAP even for a model that detects
+nothing): OKS-AP with keypoint sigma {m["strict_sigma"]:g}, and PCK = share of the labelled
+pickable picking points matched (IoU >= 0.5, conf >= 0.25) within k px:
+
+| PP-AP50 σ={m["strict_sigma"]:g} | PP-AP50-95 σ={m["strict_sigma"]:g} | PCK@5 | PCK@10 | PCK@20 |
+|---|---|---|---|---|
+| {m["pp_strict_map50"]:.3f} | {m["pp_strict_map50_95"]:.3f} | {m["pck5"]:.3f} | {m["pck10"]:.3f} | {m["pck20"]:.3f} |
 
 Size: {m["params_m"]:.3f} M parameters (fused), {m["gflops"]:.1f} GFLOPs at 640 px, weight file
 {m["weights_mb"]:.2f} MB; inference at {perceive.imgsz} px.

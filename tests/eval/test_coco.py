@@ -129,3 +129,28 @@ def test_bad_inputs():
         Instances([[10, 0, 0, 10]], [0])
     with pytest.raises(ShapeError, match="classes"):
         Instances([[0, 0, 10, 10]], [0, 1])
+
+
+def test_strict_sigma_and_seed001_eq2_on_hand_built_points():
+    """A 40 x 40 px box (OKS area 0.53 x 1600 = 848): with sigma 1, OKS > 0.5 holds up to
+    sqrt(ln 2 x 2 x 4 x 848) = 68.6 px; with sigma 0.035 only up to 2.40 px."""
+    from pickpoint.eval.coco import STRICT_SIGMA, oks_share_above
+    from pickpoint.eval.experiments import table_metrics
+
+    box = [[0.0, 0.0, 40.0, 40.0]]
+    gt = Instances(box, [0], None, [[[20.0, 20.0]]], [[True]])
+    off = Instances(box, [0], [0.9], [[[30.0, 20.0]]])  # 10 px off
+    assert average_precision([off], [gt], "keypoints").map50(0) == 1.0
+    strict = average_precision([off], [gt], "keypoints", sigmas=[STRICT_SIGMA])
+    assert strict.map50(0) == 0.0
+    near = Instances(box, [0], [0.9], [[[22.0, 20.0]]])  # 2 px off: OKS exp(-4/8.31) = 0.618
+    assert average_precision([near], [gt], "keypoints", sigmas=[STRICT_SIGMA]).map50(0) == 1.0
+    m, _ = table_metrics([off], [gt])
+    assert (m["pp_map50"], m["pp_strict_map50"]) == (1.0, 0.0)
+    assert (m["pck5"], m["pck10"], m["pck20"]) == (0.0, 1.0, 1.0)
+    # seed 001 Eq. 2: share of predictions with OKS > 0.5 (one prediction has no ground truth)
+    three = Instances(box * 3, [0, 0, 1], [0.9, 0.8, 0.7],
+                      [[[20.0, 20.0]], [[30.0, 20.0]], [[20.0, 20.0]]])  # fmt: skip
+    assert oks_share_above([three], [gt]) == pytest.approx(2 / 3)
+    assert oks_share_above([three], [gt], sigmas=[STRICT_SIGMA]) == pytest.approx(1 / 3)
+    assert oks_share_above([three], [gt], class_ids=[0]) == 1.0

@@ -71,13 +71,30 @@ def test_missed_box_lowers_recall_by_hand_computed_amount():
 def test_3d_error_after_back_projection():
     intr = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
     depth = np.full((480, 640), 600, np.uint16)
-    uv = np.array([[320.0, 200.0]])
-    xyz = back_project(uv, [0.6], intr)
+    uv = np.array([[320.0, 200.0]])  # corner-origin (Instances' convention)
+    xyz = back_project(uv - 0.5, [0.6], intr)  # intrinsics: pixel centres at integers
     gt = Instances([[300, 180, 340, 220]], [0], None, uv[None], None, xyz[None])
     pred = Instances([[300, 180, 340, 220]], [0], [0.9], (uv + [5, 0])[None])
     err = point_errors([pred], [gt], depths_mm=[depth], intrinsics=intr)
     assert err.error_mm.shape == (1,)
     assert err.median_mm == pytest.approx(5 * 600 / 500, abs=1e-6)  # 5 px at 0.6 m, f = 500
+    exact = Instances([[300, 180, 340, 220]], [0], [0.9], uv[None])
+    err = point_errors([exact], [gt], depths_mm=[depth], intrinsics=intr)
+    assert err.median_mm == pytest.approx(0.0, abs=1e-9)  # no half-pixel offset left
+
+
+def test_pck_counts_unmatched_labelled_points_as_misses():
+    boxes = [[0, 0, 40, 40], [100, 0, 140, 40], [200, 0, 240, 40], [300, 0, 340, 40]]
+    kp = np.array([[[20.0, 20.0]], [[120.0, 20.0]], [[220.0, 20.0]], [[320.0, 20.0]]])
+    gt = Instances(boxes, [0, 0, 0, 0], None, kp, np.ones((4, 1), bool))
+    # predictions for the first three only, off by 3, 8 and 15 px
+    pkp = kp[:3] + np.array([[[3.0, 0.0]], [[0.0, 8.0]], [[9.0, 12.0]]])
+    pred = Instances(boxes[:3], [0, 0, 0], [0.9, 0.8, 0.7], pkp)
+    err = point_errors([pred], [gt])
+    assert err.num_gt == 4 and err.error_px.tolist() == pytest.approx([3.0, 8.0, 15.0])
+    assert (err.pck(5), err.pck(10), err.pck(20)) == (0.25, 0.5, 0.75)
+    assert err.pck(3) == 0.25  # <= k
+    assert err.within(40) == 1.0  # the matched-only share does not see the miss
 
 
 def test_ari_equals_sklearn_and_known_values():

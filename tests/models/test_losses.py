@@ -13,6 +13,7 @@ import pickpoint.models as pm
 from pickpoint.errors import ConfigError
 from pickpoint.models.losses import (
     L1KeypointLoss,
+    L1PixelKeypointLoss,
     MPDIoUBboxLoss,
     PickpointDetectionLoss,
     PickpointPoseLoss,
@@ -40,6 +41,33 @@ def test_l1_loss_is_scale_invariant_and_zero_when_exact():
         loss(pred, gt, mask, area).item()
     )
     assert loss(pred, gt, torch.zeros_like(mask), area) == 0  # nothing visible
+
+
+def test_literal_l1_is_the_pixel_mae_of_seed000_eq3():
+    pred = torch.tensor([[[1.0, 2.0, 0.0], [5.0, 5.0, 0.0]]])  # grid units, (M=1, K=2, 3)
+    gt = torch.tensor([[[2.0, 4.0, 2.0], [0.0, 0.0, 0.0]]])
+    mask = torch.tensor([[True, False]])
+    loss = L1PixelKeypointLoss()
+    loss.stride = torch.tensor([8.0])
+    # |1-2| + |2-4| = 3 grid units = 24 px over n = 2 coordinates; the box area plays no part
+    assert loss(pred, gt, mask, torch.tensor([[4.0]])).item() == pytest.approx(12.0)
+    assert loss(pred, gt, mask, torch.tensor([[400.0]])).item() == pytest.approx(12.0)
+
+
+def test_literal_l1_through_ultralytics_keypoint_path_uses_each_anchors_stride():
+    net = _with_args(pm.create("starbl-yolo").model)
+    crit = PickpointPoseLoss(net, kpt_loss="l1-px")
+    assert isinstance(crit.keypoint_loss, L1PixelKeypointLoss)
+    masks = torch.tensor([[False, True, False]])  # anchor 1 (stride 16) holds the object
+    strides = torch.tensor([[8.0], [16.0], [32.0]])
+    kpts = torch.tensor([[[[100.0, 60.0, 2.0]]]])  # (B, objects, K, 3) in pixels
+    boxes = torch.tensor([[[0.0, 0.0, 32.0, 32.0], [80.0, 40.0, 120.0, 80.0], [0, 0, 64, 64]]])
+    pred = torch.zeros(1, 3, 1, 3)
+    pred[0, 1, 0, :2] = torch.tensor([6.5, 4.0])  # grid units at stride 16 = (104, 64) px
+    loss, _ = crit.calculate_keypoints_loss(
+        masks, torch.zeros(1, 3, dtype=torch.long), kpts, strides, boxes, pred
+    )
+    assert loss.item() == pytest.approx((4.0 + 4.0) / 2)  # |104-100| + |64-60| over 2 coords
 
 
 def test_mpdiou_hand_computed():
@@ -88,6 +116,7 @@ def test_mpdiou_bbox_loss_keeps_dfl_and_replaces_iou_term():
 
 def test_loss_names_are_checked():
     assert check_loss_names("L1", "MPDIoU") == ("l1", "mpdiou")
+    assert check_loss_names("L1-PX", "ciou") == ("l1-px", "ciou")
     with pytest.raises(ConfigError, match="kpt_loss='l2'"):
         check_loss_names("l2")
     with pytest.raises(ConfigError, match="box_loss='giou'"):

@@ -1,23 +1,30 @@
 """COCO-protocol average precision for boxes (IoU) and keypoints (OKS).
 
-seed 000 §2.3 reports P-/NP-mAP50 and mAP50-95 per bunch class and PP-mAP with "the OKS
-threshold in place of the IoU threshold"; seed 001 Eqs. 1-2 define OKS and AP the same way. This
-module reproduces pycocotools' ``COCOeval`` (greedy matching in confidence order per image and
-class, crowd-free, up to ``max_dets`` detections per image, precision envelope sampled at 101
-recall points) without its JSON round trip. ``tests/eval/test_coco.py`` checks agreement with
-pycocotools to 0.005 (in practice 1e-12).
+seed 000 §2.3 reports P-/NP-mAP50 and mAP50-95 per bunch class and PP-mAP with "the OKS threshold
+in place of the IoU threshold"; seed 001 Eq. 1 defines the same OKS. Seed 001's Eq. 2 is *not* COCO
+AP: ``AP@s = sum_p delta(OKS_p > s) / sum_p 1`` is the share of predictions whose OKS exceeds ``s``
+(0.5 there), a precision at one threshold with no ranking by confidence; it is
+:func:`oks_share_above`, beside the COCO AP of :func:`average_precision`. This module reproduces
+pycocotools' ``COCOeval`` (greedy matching in confidence order per image and class, crowd-free, up
+to ``max_dets`` detections per image, precision envelope sampled at 101 recall points) without its
+JSON round trip. ``tests/eval/test_coco.py`` checks agreement with pycocotools to 0.005 (in
+practice 1e-12).
 
-Why not ``ultralytics.utils.metrics.ap_per_class``: Ultralytics matches predictions to ground
-truth by descending IoU rather than by confidence and integrates a linearly interpolated PR
-curve with ``np.trapz``, so its numbers differ from COCO's by up to a few points on small sets.
-pickpoint reports the COCO protocol; the experiment runners record Ultralytics' own ``val``
-numbers beside it for comparison with the papers, which used them.
+Why not ``ultralytics.utils.metrics.ap_per_class``: Ultralytics matches predictions to ground truth
+by descending IoU rather than by confidence and integrates a linearly interpolated PR curve with
+``np.trapz``, so its numbers differ from COCO's by up to a few points on small sets. pickpoint
+reports the COCO protocol; the experiment runners record Ultralytics' own ``val`` numbers beside it
+for comparison with the papers, which used them.
 
-Keypoint defaults (documented choice): sigma = 1 / K per keypoint, and object area
-= 0.53 * box area, both as Ultralytics does for non-COCO keypoint sets, so PP-mAP is comparable
-with the seed papers' Ultralytics-based numbers. Pass COCO-like sigmas (e.g. 0.025-0.107) for a
-stricter score. Ground-truth objects with no visible keypoint are ignored in keypoint AP
-(COCO's rule), so non-pickable bunches do not count as missed picking points.
+Keypoint defaults (documented choice): sigma = 1 / K per keypoint, and object area = 0.53 * box
+area, both as Ultralytics does for non-COCO keypoint sets, so PP-mAP is comparable with the seed
+papers' Ultralytics-based numbers. With K = 1 that sigma is 1: OKS > 0.5 then holds within about
+1.2 x 2 x sqrt(0.53 area) pixels - most of the box - so PP-mAP says little about the point itself.
+Every table therefore also reports OKS-AP with :data:`STRICT_SIGMA` (0.035, between COCO's eye and
+shoulder sigmas: OKS 0.5 at about 7 px for a 100 x 150 px bunch) and PCK at 5/10/20 px
+(:meth:`pickpoint.eval.points.PointErrors.pck`). Ground-truth objects with no visible keypoint are
+ignored in keypoint AP (COCO's rule), so non-pickable bunches do not count as missed picking
+points.
 """
 
 from __future__ import annotations
@@ -30,11 +37,21 @@ import numpy as np
 from pickpoint.errors import ConfigError, ShapeError
 from pickpoint.eval.instances import Instances
 
-__all__ = ["IOU_THRESHOLDS", "APResult", "box_iou", "oks", "average_precision"]
+__all__ = [
+    "IOU_THRESHOLDS",
+    "STRICT_SIGMA",
+    "APResult",
+    "box_iou",
+    "oks",
+    "average_precision",
+    "oks_share_above",
+]
 
 IOU_THRESHOLDS = np.linspace(0.5, 0.95, 10)
 _RECALL_POINTS = np.linspace(0.0, 1.0, 101)
 AREA_FACTOR = 0.53  # Ultralytics' box-area -> object-area factor for OKS
+#: A realistic per-keypoint sigma for a picking point (module docstring); configurable.
+STRICT_SIGMA = 0.035
 
 
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -244,3 +261,47 @@ def average_precision(
             prec[ti, :, ci] = q
             ap[ci, ti] = q.mean()
     return APResult(ap, thresholds, np.asarray(class_ids, np.int64), num_gt, prec)
+
+
+def oks_share_above(
+    predictions: Sequence[Instances],
+    ground_truth: Sequence[Instances],
+    s: float = 0.5,
+    sigmas: Sequence[float] | None = None,
+    class_ids: Sequence[int] | None = None,
+) -> float:
+    """Seed 001 Eq. 2 as written: the share of predictions whose OKS exceeds ``s``.
+
+    ``AP@s = sum_p delta(OKS_p > s) / sum_p 1``: each prediction's OKS is taken against the
+    ground-truth object of its class that it overlaps best in OKS (no one-to-one matching and no
+    confidence ranking: the paper defines neither). Ground-truth objects without a visible
+    keypoint are skipped, as in :func:`average_precision`. NaN without predictions.
+
+    Args:
+        predictions, ground_truth: one :class:`Instances` per image.
+        s: the OKS threshold (0.5 in seed 001).
+        sigmas: per-keypoint sigma (default ``1 / K``, as :func:`average_precision`).
+        class_ids: classes to count (default: every class).
+    """
+    if len(predictions) != len(ground_truth):
+        raise ShapeError(
+            f"{len(predictions)} prediction sets for {len(ground_truth)} ground-truth images"
+        )
+    hits = total = 0
+    for pred, gt in zip(predictions, ground_truth, strict=True):
+        if pred.keypoints is None:
+            raise ShapeError("seed 001 Eq. 2 needs keypoints in the predictions")
+        keep = np.ones(len(pred), bool) if class_ids is None else np.isin(pred.classes, class_ids)
+        for c in np.unique(pred.classes[keep]):
+            p = pred.select(pred.classes == c)
+            total += len(p)
+            g = gt.select(gt.classes == c)
+            if len(g) == 0 or g.keypoints is None:
+                continue
+            g = g.select(g.keypoint_visible.any(axis=1))
+            if len(g) == 0:
+                continue
+            k = p.keypoints.shape[1]
+            sig = np.full(k, 1.0 / k) if sigmas is None else np.asarray(sigmas, np.float64)
+            hits += int(np.sum(oks(p.keypoints, g, sig).max(axis=1) > s))
+    return hits / total if total else float("nan")

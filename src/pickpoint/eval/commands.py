@@ -44,7 +44,11 @@ def _cmd(args: argparse.Namespace) -> int:
     for item in args.set or []:
         k, _, v = item.partition("=")
         extra[k] = yaml.safe_load(v)  # "0.5" -> 0.5, "True" -> True, as on Ultralytics' CLI
-    settings = RunSettings(args.epochs, args.imgsz, args.batch, args.workers, args.device, extra)
+    if args.l1 != "l1":  # rows marked L (seed 000's L1 loss) in the chosen form
+        rows = tuple(Row(r.name, r.model, r.channels, args.l1 if r.kpt_loss == "l1" else
+                         r.kpt_loss) for r in rows)  # fmt: skip
+    settings = RunSettings(args.epochs, args.imgsz, args.batch, args.workers, args.device, extra,
+                           l1_form=args.l1)  # fmt: skip
     if args.rows:
         unknown = set(args.rows) - {r.name for r in rows}
         if unknown:
@@ -87,6 +91,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="other training args")
+    p.add_argument("--l1", choices=("l1", "l1-px"), default="l1", help="form of seed 000's L1 "
+                   "keypoint loss in the L rows: l1 = scale-normalised (default), l1-px = Eq. 3 "
+                   "literally, pixels (docs/decisions.md)")  # fmt: skip
     p.add_argument("--out", help="run folder (default runs/experiment/KIND)")
     p.add_argument("--rows", nargs="+", help="train only these rows (e.g. to split the grid "
                    "over processes); the report then lists every finished row")  # fmt: skip

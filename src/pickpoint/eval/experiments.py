@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from pickpoint.errors import ConfigError
-from pickpoint.eval.coco import average_precision
+from pickpoint.eval.coco import STRICT_SIGMA, average_precision
 from pickpoint.eval.dataset import SplitData, absolute_data_yaml, load_split
 from pickpoint.eval.instances import Instances
 from pickpoint.eval.points import point_errors
@@ -65,6 +65,11 @@ METRIC_COLUMNS = (
     ("NP-mAP50-95", "np_map50_95"),
     ("PP-mAP50", "pp_map50"),
     ("PP-mAP50-95", "pp_map50_95"),
+    (f"PP-AP50 σ={STRICT_SIGMA:g}", "pp_strict_map50"),
+    (f"PP-AP50-95 σ={STRICT_SIGMA:g}", "pp_strict_map50_95"),
+    ("PCK@5", "pck5"),
+    ("PCK@10", "pck10"),
+    ("PCK@20", "pck20"),
     ("RMSE", "rmse_px"),
     ("R²", "r2"),
     ("Params (M)", "params_m"),
@@ -110,18 +115,22 @@ def table_metrics(
     ground_truth: Sequence[Instances],
     model=None,
     conf_points: float = 0.25,
+    sigma: float = STRICT_SIGMA,
 ) -> tuple[dict[str, float], dict[str, Any]]:
     """Seed 000 Table 1 metrics of predictions (scored at conf >= 0.001) against ground truth.
 
     Box AP per class (0 = pickable, 1 = non-pickable), keypoint AP of the pickable class
-    (PP), pixel RMSE / R² / share within 40 px of the picking points of predictions with
-    confidence >= ``conf_points``, and the model's fused complexity at 640 px when given.
-    Returns (metrics, raw curves and errors).
+    (PP, Ultralytics' sigma 1 for comparability with the paper) and beside it the strict
+    measures (docs/decisions.md, "Picking-point metrics"): OKS-AP with keypoint ``sigma`` and
+    PCK at 5/10/20 px over the labelled points; pixel RMSE / R² / share within 40 px of the
+    picking points of predictions with confidence >= ``conf_points`` (PCK uses the same), and
+    the model's fused complexity at 640 px when given. Returns (metrics, raw curves and errors).
     """
     from pickpoint.eval.efficiency import complexity
 
     box = average_precision(preds, ground_truth, "bbox", class_ids=[0, 1])
     kpt = average_precision(preds, ground_truth, "keypoints", class_ids=[0])
+    strict = average_precision(preds, ground_truth, "keypoints", class_ids=[0], sigmas=[sigma])
     confident = [p.select(p.scores >= conf_points) for p in preds]
     pts = point_errors(confident, ground_truth)
     metrics = {
@@ -131,6 +140,12 @@ def table_metrics(
         "np_map50_95": box.map50_95(1),
         "pp_map50": kpt.map50(0),
         "pp_map50_95": kpt.map50_95(0),
+        "pp_strict_map50": strict.map50(0),
+        "pp_strict_map50_95": strict.map50_95(0),
+        "strict_sigma": float(sigma),
+        "pck5": pts.pck(5),
+        "pck10": pts.pck(10),
+        "pck20": pts.pck(20),
         "rmse_px": pts.rmse_px,
         "r2": pts.r2,
         "within_40px": pts.within(40),
@@ -161,6 +176,9 @@ class RunSettings:
     workers: int = 0
     device: str = "cpu"
     extra: dict[str, Any] = field(default_factory=dict)
+    #: Form of seed 000's L1 loss in the rows marked L (``l1`` | ``l1-px``); the rows carry it,
+    #: it is recorded here so that one folder never mixes the two forms.
+    l1_form: str = "l1"
 
 
 def _finished(last_pt: Path) -> bool:
@@ -196,7 +214,7 @@ def run_rows(
     stamp = out / "settings.json"
     current = {**asdict(settings), "data": str(Path(data_yaml).resolve())}
     if stamp.is_file():
-        earlier = json.loads(stamp.read_text())
+        earlier = {"l1_form": "l1", **json.loads(stamp.read_text())}  # older stamps: l1
         if earlier != json.loads(json.dumps(current)):
             raise ConfigError(
                 f"{out} holds runs made with other settings ({earlier}); use another --out "

@@ -3,8 +3,12 @@
 * RMSE in pixels and R^2 (seed 000 Table 1);
 * the Euclidean-error histogram and the share within 40 px (seed 001 Fig. 12, bins of 10 px up
   to 100 px plus one for larger errors);
+* PCK at k pixels over the labelled points (the strict measure beside PP-mAP);
 * for RGB-D data with ground-truth 3D points, the 3D error in millimetres after
-  back-projecting the predicted point with the robust box depth (seed 002 §2.2.4).
+  back-projecting the predicted point with the robust box depth (seed 002 §2.2.4). Keypoints
+  are corner-origin (Ultralytics, COCO); intrinsics put pixel centres at integers, so the point
+  is shifted by -0.5 px before the depth window and the back-projection, exactly as
+  :class:`pickpoint.pipeline.HarvestPerception` does.
 
 Pairs come from :func:`pickpoint.eval.matching.match_instances` (same class, IoU >= 0.5); only
 keypoints visible in the ground truth count.
@@ -69,6 +73,18 @@ class PointErrors:
         """Fraction of matched points with error < ``px`` (seed 001: share within 40 px)."""
         return float(np.mean(self.error_px < px)) if self.error_px.size else float("nan")
 
+    def pck(self, px: float) -> float:
+        """PCK@px: share of the *labelled* (visible ground-truth) points whose matched
+        prediction lies within ``px`` pixels (``error <= px``).
+
+        Unlike :meth:`within`, unmatched ground truth counts as a miss, so a model that detects
+        nothing scores 0 - the strict measure beside PP-mAP (docs/decisions.md, "Picking-point
+        metrics"). NaN without labelled points.
+        """
+        if self.num_gt == 0:
+            return float("nan")
+        return float(np.sum(self.error_px <= px)) / self.num_gt
+
     @property
     def median_mm(self) -> float:
         return float(np.median(self.error_mm)) if self.error_mm.size else float("nan")
@@ -119,7 +135,8 @@ def point_errors(
         if depths_mm is not None and gt.keypoints_3d is not None and intrinsics is not None:
             intr = intrinsics if isinstance(intrinsics, Intrinsics) else intrinsics[i]
             w = depth_window_px
-            for (u, v), xyz in zip(p, gt.keypoints_3d[m.gt[ok], keypoint], strict=True):
+            for uv, xyz in zip(p, gt.keypoints_3d[m.gt[ok], keypoint], strict=True):
+                u, v = uv - 0.5  # corner-origin -> pixel-centre coordinates, as the pipeline
                 z = box_depth(depths_mm[i], [u - w, v - w, u + w + 1, v + w + 1], depth_percentile)
                 if np.isfinite(z):
                     est = back_project([[u, v]], [z / 1000.0], intr)[0]

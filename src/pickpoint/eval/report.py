@@ -24,7 +24,8 @@ def aggregate(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     for name, recs in rows.items():
         entry: dict[str, Any] = {"row": name, "seeds": [r["seed"] for r in recs]}
         for _, key in METRIC_COLUMNS:
-            vals = np.array([r[key] for r in recs], dtype=np.float64)
+            # records written before a column existed read as n/a, not as an error
+            vals = np.array([r.get(key, np.nan) for r in recs], dtype=np.float64)
             entry[key] = float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan")
             entry[key + "_std"] = float(np.nanstd(vals)) if len(vals) > 1 else 0.0
         out.append(entry)

@@ -1,4 +1,4 @@
-"""pickpoint's model zoo on stock Ultralytics (issue 4).
+"""pickpoint's model zoo on stock Ultralytics.
 
 Importing this package is cheap (no torch) and activates pickpoint's one hook into Ultralytics
 (:mod:`pickpoint.models.registry`): at once if Ultralytics is already loaded, otherwise the moment

@@ -1,4 +1,4 @@
-"""``pickpoint train | val | predict | export | models`` (issue 4 §4).
+"""``pickpoint train | val | predict | export | models``.
 
 Registration is cheap (argparse only); torch and Ultralytics are imported inside the handlers.
 ``train`` applies the paper's recipe of the chosen model (:data:`pickpoint.models.factory.MODELS`)
@@ -132,7 +132,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int)
     p.add_argument("--scale", help="model scale letter (YAMLs only), e.g. n or s")
     p.add_argument("--channels", type=int, choices=(3, 4), help="override the model's input")
-    p.add_argument("--kpt-loss", dest="kpt_loss", choices=("oks", "l1"), help="keypoint loss")
+    p.add_argument("--kpt-loss", dest="kpt_loss", choices=("oks", "l1", "l1-px"),
+                   help="keypoint loss: oks, l1 (seed 000 Eq. 3 scale-normalised) or l1-px "
+                   "(Eq. 3 literally, pixels)")  # fmt: skip
     p.add_argument("--box-loss", dest="box_loss", choices=("ciou", "mpdiou"), help="box IoU loss")
     p.add_argument("--no-recipe", action="store_true", help="Ultralytics defaults, not the paper's")
     add_trust_argument(p)

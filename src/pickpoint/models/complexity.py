@@ -1,4 +1,4 @@
-"""Parameters and GFLOPs of every packaged model at 640x640 as Ultralytics counts them (issue 4 §3).
+"""Parameters and GFLOPs of every packaged model at 640x640 as Ultralytics counts them.
 
 Counts come from Ultralytics' own ``model.info()`` (``get_num_params`` and THOP ``get_flops``),
 once for the model as built and once fused (Conv+BN folded, the summary Ultralytics prints after

@@ -1,4 +1,4 @@
-"""Build any packaged model by name: ``pickpoint.models.create("starbl-yolo")`` (issue 4 §1, §3).
+"""Build any packaged model by name: ``pickpoint.models.create("starbl-yolo")``.
 
 A timm-style registry (:data:`MODELS`) maps each name to its packaged YAML in
 ``pickpoint/models/cfg``, its task, default scale, the paper's complexity figures and the paper's

@@ -1,5 +1,10 @@
 """Loss options: the L1 keypoint loss of seed 000 §2.2.4 (Eq. 3) and the MPDIoU box loss (seed 003).
 
+Seed 000 Eq. 3 is a plain mean absolute error in pixels. Two forms are offered
+(docs/decisions.md, "L1 keypoint loss"): ``l1`` divides the error by ``sqrt(area)`` of the box
+(scale-normalised, O(1) like the OKS loss it replaces; the default of the ablation tables) and
+``l1-px`` is the literal Eq. 3, the MAE in input-image pixels.
+
 Both plug into Ultralytics' own criteria by subclassing (``v8PoseLoss``, ``v8DetectionLoss``,
 ``BboxLoss``), never by patching. Which one a model uses is read from its YAML keys ``kpt_loss``
 (``oks`` | ``l1``) and ``box_loss`` (``ciou`` | ``mpdiou``), which training arguments override
@@ -21,6 +26,7 @@ __all__ = [
     "BOX_LOSSES",
     "KPT_LOSSES",
     "L1KeypointLoss",
+    "L1PixelKeypointLoss",
     "MPDIoUBboxLoss",
     "PickpointDetectionLoss",
     "PickpointPoseLoss",
@@ -28,8 +34,8 @@ __all__ = [
     "mpdiou",
 ]
 
-#: Keypoint losses: Ultralytics' OKS loss, or seed 000's L1 (MAE) loss.
-KPT_LOSSES = ("oks", "l1")
+#: Keypoint losses: Ultralytics' OKS loss, seed 000's L1 (MAE) loss scale-normalised, or literal.
+KPT_LOSSES = ("oks", "l1", "l1-px")
 #: Box IoU losses: Ultralytics' CIoU, or MPDIoU (seed 003).
 BOX_LOSSES = ("ciou", "mpdiou")
 
@@ -76,6 +82,39 @@ class L1KeypointLoss(nn.Module):
     ) -> torch.Tensor:
         scale = area.clamp_min(self.eps).sqrt()  # (M, 1)
         err = (pred_kpts[..., :2] - gt_kpts[..., :2]).abs().sum(-1) / scale  # (M, K): |dx| + |dy|
+        mask = kpt_mask.to(err.dtype)
+        return (err * mask).sum() / (2 * mask.sum()).clamp_min(1.0)
+
+
+class L1PixelKeypointLoss(nn.Module):
+    """Seed 000 §2.2.4 Eq. 3 literally: ``MAE = sum_i |y_i - y_i^p| / n`` in pixels.
+
+    The mean over the x and y coordinates of visible keypoints, in pixels of the network input.
+    Ultralytics hands the keypoints over in each anchor's feature-grid units, so the errors are
+    multiplied by that anchor's stride (``self.stride``, (M,), set by
+    :meth:`PickpointPoseLoss.calculate_keypoints_loss` before each call). Unlike
+    :class:`L1KeypointLoss` the value grows with the error in pixels (tens early in training),
+    so with Ultralytics' pose gain it dominates the other terms: that is the paper's loss as
+    written, kept for the comparison (docs/decisions.md).
+
+    Args (forward): as :class:`L1KeypointLoss`; ``area`` is unused.
+    """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.sigmas = None
+        self.stride: torch.Tensor | None = None
+
+    def forward(
+        self,
+        pred_kpts: torch.Tensor,
+        gt_kpts: torch.Tensor,
+        kpt_mask: torch.Tensor,
+        area: torch.Tensor,
+    ) -> torch.Tensor:
+        stride = self.stride if self.stride is not None else torch.ones(len(pred_kpts))
+        stride = stride.to(pred_kpts.dtype).reshape(-1, 1)  # (M, 1) pixels per grid unit
+        err = (pred_kpts[..., :2] - gt_kpts[..., :2]).abs().sum(-1) * stride  # (M, K), px
         mask = kpt_mask.to(err.dtype)
         return (err * mask).sum() / (2 * mask.sum()).clamp_min(1.0)
 
@@ -166,5 +205,25 @@ class PickpointPoseLoss(v8PoseLoss):
         self.kpt_loss_name, self.box_loss_name = check_loss_names(kpt_loss, box_loss)
         if self.kpt_loss_name == "l1":
             self.keypoint_loss = L1KeypointLoss()
+        elif self.kpt_loss_name == "l1-px":
+            self.keypoint_loss = L1PixelKeypointLoss()
         if self.box_loss_name == "mpdiou":
             self.bbox_loss = MPDIoUBboxLoss(self.reg_max).to(self.device)
+
+    def calculate_keypoints_loss(
+        self,
+        masks: torch.Tensor,
+        target_gt_idx: torch.Tensor,
+        keypoints: torch.Tensor,
+        stride_tensor: torch.Tensor,
+        target_bboxes: torch.Tensor,
+        pred_kpts: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Ultralytics' keypoint loss; for ``l1-px`` the foreground anchors' strides go first to
+        :class:`L1PixelKeypointLoss` (same selection order as Ultralytics' ``[masks]``)."""
+        if isinstance(self.keypoint_loss, L1PixelKeypointLoss):
+            per_anchor = stride_tensor.view(1, -1).expand(masks.shape[0], -1)
+            self.keypoint_loss.stride = per_anchor[masks]
+        return super().calculate_keypoints_loss(
+            masks, target_gt_idx, keypoints, stride_tensor, target_bboxes, pred_kpts
+        )

@@ -1,4 +1,4 @@
-"""Ultralytics model subclasses whose criterion follows the config's loss choice (issue 4 §2).
+"""Ultralytics model subclasses whose criterion follows the config's loss choice.
 
 ``PickpointPoseModel`` / ``PickpointDetectionModel`` are the stock ``PoseModel`` /
 ``DetectionModel`` (same layers, same checkpoints) except ``init_criterion``, which reads the model

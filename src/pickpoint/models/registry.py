@@ -4,7 +4,7 @@ Ultralytics resolves a YAML row ``[from, n, Name, args]`` in ``ultralytics.nn.ta
 by looking ``Name`` up in that module's globals, and only a fixed set of built-in classes gets the
 width/depth scaling (input channels inferred, output channels ``make_divisible(c2 * width, 8)``,
 repeats ``round(n * depth)``). Research forks edit ``tasks.py`` to add their layers. pickpoint does
-not; instead (issue 4 §1):
+not; instead:
 
 1. each plug-in declares a built-in *stand-in* with the same channel semantics: ``C2fStar`` parses
    like ``C2f`` (width- and depth-scaled), ``CoordAtt``/``CBAM``/``SimAM`` like ``nn.Identity``

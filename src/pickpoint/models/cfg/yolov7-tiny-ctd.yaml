@@ -4,7 +4,8 @@
 # (1) 4-channel input (seed 002 §2.2.5 (1); channel 3 = the depth-derived map of pickpoint.rgbd).
 # (2) No "Objectness" output: Ultralytics' anchor-free Detect head has none (box + class only),
 #     matching §2.2.5 (2). Classness (Eq. 10) and CWD-NMS (Eq. 11) are post-processing
-#     (pickpoint.pipeline), not layers. 1 class (cherry tomato).
+#     steps, not layers, and are NOT implemented yet: this network's boxes go through
+#     Ultralytics' standard NMS today. 1 class (cherry tomato).
 # Scale s is YOLOv7-tiny's own width (1.0); n halves it.
 
 nc: 1 # cherry tomato

@@ -3,9 +3,11 @@
 Per stage: a residual large-kernel depth-wise conv (k x k, GELU, BN), then an inverted point-wise
 bottleneck (1x1 c -> 4c, GELU, BN, 1x1 4c -> c, GELU, BN); repeated ``n`` times. CMUNeXt follows
 the block with a 3x3 conv + BN + ReLU that maps to the output width; here that conv is the
-Ultralytics ``Conv`` (3x3, BN, SiLU) and only exists when ``c2 != c1``. The point-wise bottleneck
-itself also gets a residual connection ("large-kernel depth-wise conv and an inverted point-wise
-bottleneck with residual", issue 4), which keeps deep stacks stable at YOLO depths.
+Ultralytics ``Conv`` (3x3, BN, SiLU) and only exists when ``c2 != c1``.
+
+Deviation from the CMUNeXt paper (docs/decisions.md, "CMUNeXt residual around the bottleneck"):
+the point-wise bottleneck also gets a residual connection here; in the paper only the depth-wise
+conv has one. It adds no parameters.
 """
 
 from __future__ import annotations

@@ -1,0 +1,118 @@
+"""Training data is checked by pickpoint before Ultralytics starts (docs/trust.md)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from pickpoint.cli import main
+from pickpoint.errors import ConfigError, FileFormatError, ShapeError
+from pickpoint.files import INCOMPLETE_MARKER
+from pickpoint.models.datacheck import check_data_yaml, image_channels
+from tests.models.conftest import make_dataset
+
+
+@pytest.fixture
+def ds(tmp_path) -> Path:
+    return make_dataset(tmp_path / "ds", task="pose", channels=4, n_train=2, n_val=1, size=64)
+
+
+def _edit(yaml_path: Path, **changes) -> Path:
+    doc = yaml.safe_load(yaml_path.read_text())
+    for k, v in changes.items():
+        if v is None:
+            doc.pop(k, None)
+        else:
+            doc[k] = v
+    yaml_path.write_text(yaml.safe_dump(doc))
+    return yaml_path
+
+
+def test_a_good_dataset_passes_and_channels_are_read_from_headers(ds):
+    doc = check_data_yaml(ds, channels=4, task="pose")
+    assert doc["channels"] == 4
+    img = next((ds.parent / "images" / "train").glob("*.png"))
+    assert image_channels(img) == 4
+
+
+def test_three_channel_pngs_in_a_four_channel_dataset_are_refused_with_the_file(ds):
+    img = sorted((ds.parent / "images" / "val").glob("*.png"))[0]
+    cv2.imwrite(str(img), np.zeros((64, 64, 3), np.uint8))
+    with pytest.raises(ShapeError) as exc:
+        check_data_yaml(ds, channels=4)
+    assert str(img) in str(exc.value) and "3 channel(s)" in str(exc.value)
+    assert "channels: 4" in str(exc.value)
+
+
+def test_model_and_data_channel_mismatch(ds):
+    with pytest.raises(ShapeError, match="model takes 3-channel input but the data declares"):
+        check_data_yaml(ds, channels=3)
+
+
+@pytest.mark.parametrize(
+    "changes, match",
+    [
+        ({"train": None}, "field 'train' missing"),
+        ({"train": 5}, "field 'train' must be a path"),
+        ({"names": "abc"}, "field 'names' must be a list"),
+        ({"nc": 3}, "'names' has 2 entries but nc is 3"),
+        ({"nc": "two"}, "field 'nc' must be a positive integer"),
+        ({"channels": "four"}, "field 'channels' must be a positive integer"),
+        ({"kpt_shape": [1, "x"]}, "kpt_shape"),
+        ({"kpt_shape": None}, "kpt_shape"),
+        ({"path": ["a"]}, "field 'path' must be a string"),
+    ],
+)
+def test_malformed_fields_are_config_errors(ds, changes, match):
+    _edit(ds, **changes)
+    with pytest.raises(ConfigError, match=match) as exc:
+        check_data_yaml(ds, task="pose")
+    assert str(ds) in str(exc.value)
+
+
+def test_missing_folder_is_refused_before_ultralytics_could_run_a_download_key(ds, tmp_path):
+    marker = tmp_path / "DOWNLOAD_RAN"
+    _edit(ds, val="images/nowhere", download=f"import pathlib; pathlib.Path('{marker}').touch()")
+    with pytest.raises(FileFormatError, match="images/nowhere does not exist"):
+        check_data_yaml(ds)
+    assert main(["train", "--model", "starbl-yolo", "--data", str(ds), "--epochs", "1"]) == 2
+    assert not marker.exists()
+
+
+def test_not_yaml_not_mapping_no_images_no_labels(ds):
+    bad = ds.parent / "bad.yaml"
+    bad.write_text("train: [unclosed\n")
+    with pytest.raises(FileFormatError, match="not valid YAML"):
+        check_data_yaml(bad)
+    bad.write_text("- a\n- b\n")
+    with pytest.raises(ConfigError, match="must be a mapping, got list"):
+        check_data_yaml(bad)
+    for p in (ds.parent / "images" / "val").glob("*"):
+        p.unlink()
+    with pytest.raises(FileFormatError, match="split 'val' .* holds no images"):
+        check_data_yaml(ds)
+    shutil.rmtree(ds.parent / "labels" / "train")
+    with pytest.raises(FileFormatError, match="no label files"):
+        check_data_yaml(ds)
+
+
+def test_interrupted_writer_output_is_refused(ds, capsys):
+    (ds.parent / INCOMPLETE_MARKER).touch()
+    with pytest.raises(FileFormatError, match="incomplete"):
+        check_data_yaml(ds)
+    assert main(["val", "--model", "starbl-yolo", "--data", str(ds)]) == 2
+    err = capsys.readouterr().err
+    assert "incomplete" in err and "Traceback" not in err
+
+
+def test_cli_train_on_three_channel_images_is_one_line(ds, capsys):
+    for img in (ds.parent / "images" / "train").glob("*.png"):
+        cv2.imwrite(str(img), np.zeros((64, 64, 3), np.uint8))
+    assert main(["train", "--model", "starbl-yolo", "--data", str(ds), "--epochs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "3 channel(s)" in err and err.count("\n") == 1
