@@ -13,8 +13,19 @@ def test_read_yaml_values_and_errors(tmp_path):
     with pytest.raises(FileFormatError, match="missing.yaml: config file not found"):
         read_yaml(tmp_path / "missing.yaml", "config file")
     (tmp_path / "bad.yaml").write_text("a: [1, 2\n")
-    with pytest.raises(FileFormatError, match="bad.yaml: not valid YAML"):
+    with pytest.raises(FileFormatError, match="bad.yaml: file is not valid YAML"):
         read_yaml(tmp_path / "bad.yaml")
+    (tmp_path / "dir.yaml").mkdir()
+    with pytest.raises(FileFormatError, match="dir.yaml: is a directory, expected a config"):
+        read_yaml(tmp_path / "dir.yaml", "config")
+    (tmp_path / "latin1.yaml").write_bytes(b"a: caf\xe9\n")
+    with pytest.raises(FileFormatError, match=r"latin1.yaml: file is not UTF-8 text \(byte 6"):
+        read_yaml(tmp_path / "latin1.yaml")
+    (tmp_path / "deep.yaml").write_text("[" * 100_000)
+    with pytest.raises(FileFormatError, match="deep.yaml"):
+        read_yaml(tmp_path / "deep.yaml")
+    (tmp_path / "empty.yaml").write_text("  \n")
+    assert read_yaml(tmp_path / "empty.yaml") is None
 
 
 def test_perception_config_file(tmp_path):

@@ -7,28 +7,54 @@ from typing import Any
 
 from pickpoint.errors import FileFormatError
 
-__all__ = ["INCOMPLETE_MARKER", "check_complete", "read_yaml"]
+__all__ = ["INCOMPLETE_MARKER", "check_complete", "read_structured_file", "read_yaml"]
 
 
-def read_yaml(path: str | Path, what: str = "file") -> Any:
-    """Parse a YAML (or JSON, a YAML subset) file; ``what`` names it in the errors.
+def read_structured_file(path: str | Path, what: str = "file") -> Any:
+    """Parse a small YAML or JSON file (JSON for ``.json``, else YAML); ``None`` when empty.
 
-    Raises :class:`FileFormatError` naming the path when the file is missing, unreadable or
-    not valid YAML.
+    Raises:
+        FileFormatError: naming ``path`` when it is missing, a directory, unreadable, not UTF-8
+            text, or not valid YAML/JSON (including nesting too deep to parse).
     """
+    import json
+
     import yaml
 
     path = Path(path)
+    if path.is_dir():
+        raise FileFormatError(f"{path}: is a directory, expected a {what}")
     if not path.is_file():
         raise FileFormatError(f"{path}: {what} not found")
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except OSError as exc:
-        raise FileFormatError(f"{path}: cannot read {what} ({exc})") from None
+        raise FileFormatError(f"{path}: cannot read {what} ({exc.strerror or exc})") from None
     try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise FileFormatError(f"{path}: not valid YAML ({exc})") from None
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise FileFormatError(
+            f"{path}: {what} is not UTF-8 text (byte {exc.start} is {raw[exc.start]:#04x})"
+        ) from None
+    if not text.strip():
+        return None
+    kind = "JSON" if path.suffix.lower() == ".json" else "YAML"
+    try:
+        return json.loads(text) if kind == "JSON" else yaml.safe_load(text)
+    except (ValueError, yaml.YAMLError) as exc:
+        detail = " ".join(str(exc).split())
+        raise FileFormatError(f"{path}: {what} is not valid {kind} ({detail:.200})") from None
+    except RecursionError:
+        raise FileFormatError(f"{path}: {what} is nested too deeply to be {kind}") from None
+
+
+def read_yaml(path: str | Path, what: str = "file") -> Any:
+    """Parse a YAML (or, for ``.json``, JSON) file; ``what`` names it in the errors.
+
+    The same as :func:`read_structured_file`: :class:`FileFormatError` naming the path when the
+    file is missing, a directory, unreadable, not UTF-8, not valid or nested too deeply.
+    """
+    return read_structured_file(path, what)
 
 
 #: Name of the marker file a writer (``pickpoint synth``, ``pickpoint convert``) creates in its

@@ -1,6 +1,8 @@
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pickpoint.errors import ConfigError, ShapeError
 from pickpoint.rgbd import (
@@ -99,3 +101,75 @@ def test_bad_thresholds():
         LabThresholds(L=(70, 30))
     with pytest.raises(ConfigError, match="a"):
         LabThresholds(a=(0, 200))
+
+
+def separation(a, b):
+    """Chebyshev distance between the pixels of two rectangles, minus 1 (merge_patches' docs)."""
+    dx = max(0, b[0] - a[2] + 1, a[0] - b[2] + 1)
+    dy = max(0, b[1] - a[3] + 1, a[1] - b[3] + 1)
+    return max(dx, dy) - 1
+
+
+@pytest.mark.parametrize("gap", range(6))
+@pytest.mark.parametrize("direction", [(1, 0), (0, 1), (1, 1), (-1, 1), (1, -1)])
+def test_merge_is_exact_for_every_gap(gap, direction):
+    """Patches exactly ``gap`` apart merge, ``gap + 1`` apart do not; diagonals included."""
+    a = np.array([40, 40, 50, 50])
+    for sep, merged in ((gap, True), (gap + 1, False)):
+        shift = np.array(direction) * (10 + sep)  # 10 px patches: sep empty pixels between
+        b = a + np.r_[shift, shift]
+        assert separation(a, b) == sep
+        out = merge_patches(np.stack([a, b]), (120, 120), gap=gap)
+        assert (len(out) == 1) is merged, (gap, direction, sep, out.tolist())
+
+
+def test_merge_separation_is_the_larger_axis_gap():
+    """Offset diagonally by (gap, gap - 1): the separation is gap, so it merges at gap only."""
+    a = np.array([0, 0, 10, 10])
+    b = np.array([13, 12, 20, 20])  # 3 empty columns, 2 empty rows: separation 3
+    assert separation(a, b) == 3
+    assert len(merge_patches(np.stack([a, b]), (32, 32), gap=2)) == 2
+    assert merge_patches(np.stack([a, b]), (32, 32), gap=3).tolist() == [[0, 0, 20, 20]]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.integers(0, 50), st.integers(0, 50), st.integers(1, 12), st.integers(1, 12)),
+        min_size=1,
+        max_size=7,
+    ),
+    st.integers(0, 6),
+)
+def test_merge_equals_single_linkage_on_separation(rects, gap):
+    patches = np.array([(x, y, x + w, y + h) for x, y, w, h in rects])
+    n = len(patches)
+    parent = list(range(n))
+
+    def find(i):
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            if separation(patches[i], patches[j]) <= gap:
+                parent[find(i)] = find(j)
+    groups = {}
+    for i in range(n):
+        groups.setdefault(find(i), []).append(patches[i])
+    expected = sorted(
+        (min(p[0] for p in g), min(p[1] for p in g), max(p[2] for p in g), max(p[3] for p in g))
+        for g in groups.values()
+    )
+    got = sorted(map(tuple, merge_patches(patches, (64, 64), gap=gap).tolist()))
+    assert got == expected
+
+
+def test_merge_refuses_patches_outside_the_image():
+    with pytest.raises(
+        ShapeError, match=r"patch \[90, 0, 110, 10\] is empty or outside the 100x50"
+    ):
+        merge_patches(np.array([[0, 0, 10, 10], [90, 0, 110, 10]]), (100, 50))
+    with pytest.raises(ShapeError, match="empty or outside"):
+        merge_patches(np.array([[5, 5, 5, 9]]), (100, 50))

@@ -13,6 +13,7 @@ import yaml
 from pickpoint.errors import FileFormatError
 from pickpoint.eval.instances import Instances
 from pickpoint.files import read_yaml
+from pickpoint.rgbd.images import image_size, read_image
 
 __all__ = ["SplitData", "load_split", "resolve_data_yaml"]
 
@@ -68,9 +69,7 @@ class SplitData:
         """Image ``i`` as the network sees it: B, G, R[, D] uint8 (Ultralytics' loader order)."""
         ch = channels or self.channels
         flag = cv2.IMREAD_UNCHANGED if ch == 4 else cv2.IMREAD_COLOR
-        img = cv2.imread(str(self.images[i]), flag)
-        if img is None:
-            raise FileFormatError(f"{self.images[i]}: not a readable image")
+        img = read_image(self.images[i], flag, "test image")  # bounded (docs/trust.md)
         if ch == 4 and (img.ndim != 3 or img.shape[2] != 4):
             raise FileFormatError(f"{self.images[i]}: expected 4 channels, got {img.shape}")
         return img
@@ -96,7 +95,7 @@ def load_split(data_yaml: str | Path, split: str = "test") -> SplitData:
     images = sorted(p for p in img_dir.iterdir() if p.suffix.lower() in _IMG)
     gts = []
     for p, label in zip(images, map(Path, img2label_paths([str(p) for p in images])), strict=True):
-        h, w = cv2.imread(str(p), cv2.IMREAD_UNCHANGED).shape[:2]
+        w, h = image_size(p)  # from the header, no decoding
         if not label.is_file():
             gts.append(Instances.empty(kpt_shape[0]))
             continue

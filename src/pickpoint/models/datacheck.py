@@ -15,8 +15,8 @@ checks the same things first and names the file, field and expected value:
   (:func:`pickpoint.files.check_complete`);
 * images have the declared ``channels``: for ``channels`` other than 1 and 3 Ultralytics reads
   them unchanged, so a 3-channel PNG in a ``channels: 4`` dataset would crash training. The
-  channel count is read from each image's header (Pillow, lazy; no pixel decoding) and confirmed
-  with OpenCV before refusing.
+  channel count of a PNG is read from its header (no pixel decoding); other files are decoded
+  once through pickpoint's bounded image reader.
 """
 
 from __future__ import annotations
@@ -35,22 +35,20 @@ _IMG = {".bmp", ".dng", ".jpeg", ".jpg", ".mpo", ".png", ".tif", ".tiff", ".webp
 
 
 def image_channels(path: Path) -> int:
-    """Channels of ``path`` as ``cv2.imread(IMREAD_UNCHANGED)`` returns them (header first)."""
-    try:
-        from PIL import Image
+    """Channels of ``path`` as ``cv2.imread(IMREAD_UNCHANGED)`` returns them.
 
-        with Image.open(path) as im:
-            bands = len(im.getbands())
-            mode = im.mode
-        if mode != "P":  # palette images expand on decode: ask OpenCV
-            return bands
-    except Exception:  # noqa: BLE001 - any header problem: let OpenCV decide below
-        pass
+    PNGs are answered from their header (:func:`pickpoint.rgbd.read_png_header`, no decoding);
+    palette PNGs and other formats are decoded once through the bounded reader
+    (:func:`pickpoint.rgbd.images.read_image`, which refuses decompression bombs).
+    """
     import cv2
 
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise FileFormatError(f"{path}: not a readable image")
+    from pickpoint.rgbd.images import read_image, read_png_header
+
+    header = read_png_header(path)
+    if header is not None and header.color_type != 3:  # palette PNGs expand on decode
+        return header.channels
+    img = read_image(path, cv2.IMREAD_UNCHANGED, "training image")
     return 1 if img.ndim == 2 else int(img.shape[2])
 
 

@@ -2,7 +2,9 @@
 
 Seed sections implemented here: seed 000 §2.2.1 (depth encoding, 4-channel fusion), seed 002
 §2.2.2 (Lab/depth ROI, patches), §2.2.3 (normal-angle image), §2.2.4 (box depth percentile) and
-§2.2.5 (1) (the 4-channel CTD input).
+§2.2.5 (1) (the 4-channel CTD input). Trust: every user transform is checked by
+``check_rigid_transform``, every image's declared size by ``read_image`` before decoding, and
+4-channel PNGs carry a marker (``is_rgbd_png``).
 """
 
 from pickpoint.rgbd.camera import CameraRig, Intrinsics
@@ -10,10 +12,13 @@ from pickpoint.rgbd.ctd import ctd_input
 from pickpoint.rgbd.encode import (
     FAR_MM,
     NEAR_MM,
+    UnmarkedRGBDWarning,
     decode_depth,
     encode_depth,
     fuse_rgbd,
+    is_rgbd_png,
     read_rgbd_png,
+    rgbd_png_marker,
     to_network_order,
     write_rgbd_png,
 )
@@ -26,6 +31,7 @@ from pickpoint.rgbd.geometry import (
     surface_depth,
     transform_points,
 )
+from pickpoint.rgbd.images import MAX_PIXELS, MAX_PIXELS_ENV, image_size, max_pixels, read_image
 from pickpoint.rgbd.normals import normal_angle, normal_angle_image, normals_from_depth
 from pickpoint.rgbd.registration import register_depth
 from pickpoint.rgbd.roi import (
@@ -37,23 +43,32 @@ from pickpoint.rgbd.roi import (
     roi_mask,
     roi_patches,
 )
+from pickpoint.rgbd.transforms import check_rigid_transform, load_hand_eye
 
 __all__ = [
     "CameraRig",
     "FAR_MM",
     "Intrinsics",
     "LabThresholds",
+    "MAX_PIXELS",
+    "MAX_PIXELS_ENV",
     "NEAR_MM",
     "RGBDFrame",
+    "UnmarkedRGBDWarning",
     "back_project",
     "box_depth",
+    "check_rigid_transform",
     "ctd_input",
     "decode_depth",
     "depth_mask",
     "depth_to_mm",
     "encode_depth",
     "fuse_rgbd",
+    "image_size",
+    "is_rgbd_png",
     "lab_mask",
+    "load_hand_eye",
+    "max_pixels",
     "merge_patches",
     "normal_angle",
     "normal_angle_image",
@@ -62,9 +77,11 @@ __all__ = [
     "project",
     "read_color",
     "read_depth",
+    "read_image",
     "read_rgbd_png",
     "register_depth",
     "rgb_to_lab",
+    "rgbd_png_marker",
     "roi_mask",
     "roi_patches",
     "surface_depth",

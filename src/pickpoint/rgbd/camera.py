@@ -17,16 +17,27 @@ import numpy as np
 import yaml
 
 from pickpoint.errors import CalibrationError, FileFormatError
+from pickpoint.rgbd._parse import as_number, as_numbers, read_structured_file, short
+from pickpoint.rgbd.transforms import check_rigid_transform, realsense_extrinsics
 
 __all__ = ["Intrinsics", "CameraRig"]
 
 
 def _number(name: str, value: Any) -> float:
-    try:
-        return float(value)
-    except (TypeError, ValueError) as exc:
-        msg = f"intrinsics field {name!r} must be a number, got {value!r}"
-        raise CalibrationError(msg) from exc
+    return as_number(value, f"intrinsics field {name!r}")
+
+
+def _distortion(value: Any, field: str = "intrinsics field 'distortion'") -> tuple[float, ...]:
+    coeffs = as_numbers(value, field)
+    if not all(np.isfinite(coeffs)):
+        raise CalibrationError(f"{field} must be finite, got {list(coeffs)}")
+    return coeffs
+
+
+def _require(data: dict[str, Any], key: str, where: str) -> Any:
+    if key not in data:
+        raise CalibrationError(f"{where} is missing field {key!r}")
+    return data[key]
 
 
 def _positive_float(name: str, value: Any) -> float:
@@ -82,7 +93,7 @@ class Intrinsics:
         object.__setattr__(self, "cy", _finite_float("cy", self.cy))
         object.__setattr__(self, "width", _positive_int("width", self.width))
         object.__setattr__(self, "height", _positive_int("height", self.height))
-        object.__setattr__(self, "distortion", tuple(float(d) for d in self.distortion))
+        object.__setattr__(self, "distortion", _distortion(self.distortion))
 
     @property
     def K(self) -> np.ndarray:  # noqa: N802 - the usual name of the camera matrix
@@ -157,7 +168,7 @@ class Intrinsics:
                 data["cy"],
                 data["width"],
                 data["height"],
-                tuple(data.get("distortion", ())),
+                data.get("distortion", ()),
             )
         except KeyError as exc:
             raise CalibrationError(
@@ -167,63 +178,46 @@ class Intrinsics:
 
     @classmethod
     def from_ros_camera_info(cls, msg: dict[str, Any]) -> Intrinsics:
-        """Intrinsics from the dict form of a ROS ``sensor_msgs/CameraInfo`` (ROS 1 or 2)."""
-        k = msg.get("K", msg.get("k"))
-        if k is None or len(k) != 9:
-            raise CalibrationError(f"CameraInfo field 'K' must hold 9 numbers, got {k!r}")
-        k = [float(v) for v in k]
+        """Intrinsics from the dict form of a ROS ``sensor_msgs/CameraInfo`` (ROS 1 or 2).
+
+        ``K``/``k`` is the row-major 3x3 camera matrix ``[fx 0 cx; 0 fy cy; 0 0 1]`` (zero skew
+        required), ``D``/``d`` the distortion (may be empty or null).
+        """
+        if not isinstance(msg, dict):
+            raise CalibrationError(f"CameraInfo must be a mapping, got {type(msg).__name__}")
+        kname = "K" if "K" in msg else "k"
+        k = as_numbers(_require(msg, kname, "CameraInfo"), f"CameraInfo field {kname!r}", 9)
         if k[1] != 0.0:
-            raise CalibrationError(f"CameraInfo 'K' has skew {k[1]}; pickpoint expects zero skew")
-        for key in ("width", "height"):
-            if key not in msg:
-                raise CalibrationError(f"CameraInfo is missing field {key!r}")
+            raise CalibrationError(
+                f"CameraInfo {kname!r} has skew {k[1]}; pickpoint expects zero skew"
+            )
+        if (k[3], k[6], k[7], k[8]) != (0.0, 0.0, 0.0, 1.0):
+            raise CalibrationError(
+                f"CameraInfo {kname!r} must be [fx, 0, cx, 0, fy, cy, 0, 0, 1], got {list(k)}"
+            )
+        dname = "D" if "D" in msg else "d"
         return cls(
             k[0],
             k[4],
             k[2],
             k[5],
-            msg["width"],
-            msg["height"],
-            tuple(msg.get("D", msg.get("d")) or ()),
+            _require(msg, "width", "CameraInfo"),
+            _require(msg, "height", "CameraInfo"),
+            _distortion(msg.get(dname), f"CameraInfo field {dname!r}"),
         )
 
     @classmethod
     def from_realsense(cls, data: dict[str, Any]) -> Intrinsics:
         """Intrinsics from a RealSense ``rs2_intrinsics`` dump (``ppx``/``ppy`` principal point)."""
+        if not isinstance(data, dict):
+            raise CalibrationError(
+                f"RealSense intrinsics must be a mapping, got {type(data).__name__}"
+            )
+        where = "RealSense intrinsics"
         return cls(
-            data["fx"],
-            data["fy"],
-            data["ppx"],
-            data["ppy"],
-            data["width"],
-            data["height"],
-            tuple(data.get("coeffs", ())),
+            *(_require(data, key, where) for key in ("fx", "fy", "ppx", "ppy", "width", "height")),
+            _distortion(data.get("coeffs"), "RealSense intrinsics field 'coeffs'"),
         )
-
-
-def _as_transform(value: Any, name: str) -> np.ndarray:
-    T = np.asarray(value, dtype=np.float64)
-    if T.shape != (4, 4):
-        raise CalibrationError(f"{name} must be a 4x4 homogeneous transform, got shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise CalibrationError(f"{name} contains NaN or inf")
-    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]):
-        raise CalibrationError(f"{name} last row must be [0, 0, 0, 1], got {T[3].tolist()}")
-    R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0:
-        raise CalibrationError(f"{name} rotation block is not a proper rotation matrix")
-    return T
-
-
-def _realsense_extrinsics(data: dict[str, Any]) -> np.ndarray:
-    """4x4 from an ``rs2_extrinsics`` dict (rotation is stored column-major by librealsense)."""
-    rot = np.asarray(data["rotation"], dtype=np.float64)
-    if rot.size != 9:
-        raise CalibrationError(f"RealSense extrinsics 'rotation' needs 9 numbers, got {rot.size}")
-    T = np.eye(4)
-    T[:3, :3] = rot.reshape(3, 3).T
-    T[:3, 3] = np.asarray(data["translation"], dtype=np.float64).reshape(3)
-    return T
 
 
 @dataclass(frozen=True)
@@ -251,13 +245,10 @@ class CameraRig:
             raise CalibrationError("CameraRig.color must be an Intrinsics")
         if self.depth is not None and not isinstance(self.depth, Intrinsics):
             raise CalibrationError("CameraRig.depth must be an Intrinsics or None")
-        T = _as_transform(self.T_color_depth, "CameraRig.T_color_depth")
+        T = check_rigid_transform(self.T_color_depth, "CameraRig.T_color_depth")
         T.setflags(write=False)
         object.__setattr__(self, "T_color_depth", T)
-        scale = float(self.depth_scale)
-        if not np.isfinite(scale) or scale <= 0:
-            raise CalibrationError(f"CameraRig.depth_scale must be > 0 (metres/unit), got {scale}")
-        object.__setattr__(self, "depth_scale", scale)
+        object.__setattr__(self, "depth_scale", _depth_scale(self.depth_scale, "CameraRig"))
 
     @classmethod
     def from_intrinsics(cls, intrinsics: Intrinsics) -> CameraRig:
@@ -301,45 +292,94 @@ class CameraRig:
         """Rig from pickpoint's dict, or a RealSense dump with ``depth_to_color`` extrinsics.
 
         A bare intrinsics dict (pickpoint, ROS CameraInfo or RealSense) gives a registered rig.
+        Fields: ``color`` (intrinsics), ``depth`` (intrinsics or null), ``T_color_depth`` (4x4,
+        metres, checked by :func:`~pickpoint.rgbd.transforms.check_rigid_transform`) or
+        RealSense ``depth_to_color``, ``depth_scale`` (metres per raw unit, default 0.001).
+
+        Raises:
+            CalibrationError: naming the field (``color: intrinsics field 'fx' ...``).
         """
         if not isinstance(data, dict):
             raise CalibrationError(f"rig must be a mapping, got {type(data).__name__}")
         if "color" not in data:
             return cls.from_intrinsics(Intrinsics.from_dict(data))
-        color = Intrinsics.from_dict(data["color"])
-        depth = Intrinsics.from_dict(data["depth"]) if data.get("depth") is not None else None
-        if "T_color_depth" in data:
-            T = data["T_color_depth"]
+        unknown = [k for k in data if isinstance(k, str) and k.startswith("T_") and k != _T_KEY]
+        if unknown:
+            raise CalibrationError(
+                f"unknown field {unknown[0]!r}; the rig's extrinsic is {_T_KEY!r} (depth optical "
+                "frame -> colour optical frame, metres)"
+            )
+        color = _within("color", Intrinsics.from_dict, data["color"])
+        depth = None
+        if data.get("depth") is not None:
+            depth = _within("depth", Intrinsics.from_dict, data["depth"])
+        if _T_KEY in data and "depth_to_color" in data:
+            raise CalibrationError(
+                f"rig has both {_T_KEY!r} and 'depth_to_color'; give one extrinsic"
+            )
+        if _T_KEY in data:
+            T = check_rigid_transform(data[_T_KEY], _T_KEY)
         elif "depth_to_color" in data:
-            T = _realsense_extrinsics(data["depth_to_color"])
+            T = realsense_extrinsics(data["depth_to_color"])
         else:
             T = np.eye(4)
-        return cls(color, depth, np.asarray(T, dtype=np.float64), data.get("depth_scale", 0.001))
+        return cls(color, depth, T, _depth_scale(data.get("depth_scale", 0.001)))
 
     def save(self, path: str | Path) -> Path:
         """Write the rig as YAML (``.yaml``/``.yml``) or JSON (``.json``)."""
         path = Path(path)
         data = self.to_dict()
         if path.suffix.lower() in (".yaml", ".yml"):
-            path.write_text(yaml.safe_dump(data, sort_keys=False))
+            text = yaml.safe_dump(data, sort_keys=False)
         elif path.suffix.lower() == ".json":
-            path.write_text(json.dumps(data, indent=2))
+            text = json.dumps(data, indent=2)
         else:
             raise FileFormatError(f"{path}: rig files must end in .yaml, .yml or .json")
+        try:
+            path.write_text(text, encoding="utf-8")
+        except OSError as exc:
+            raise FileFormatError(
+                f"{path}: cannot write rig file ({exc.strerror or exc})"
+            ) from None
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> CameraRig:
-        """Read a rig (or a bare intrinsics / CameraInfo / RealSense file) from YAML or JSON."""
+        """Read a rig (or a bare intrinsics / CameraInfo / RealSense file) from YAML or JSON.
+
+        ``.json`` files are read as JSON, everything else as YAML.
+
+        Raises:
+            FileFormatError: missing file, a directory, not UTF-8, not valid YAML/JSON.
+            CalibrationError: empty file or a bad value, naming the file and the field.
+        """
         path = Path(path)
-        if not path.is_file():
-            raise FileFormatError(f"{path}: rig file not found")
-        try:
-            text = path.read_text()
-            data = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
-        except (OSError, ValueError, yaml.YAMLError) as exc:
-            raise FileFormatError(f"{path}: cannot parse rig file ({exc})") from exc
+        data = read_structured_file(path, "rig file")
+        if data is None:
+            raise CalibrationError(
+                f"{path}: rig file is empty; expected a mapping with 'color' intrinsics (and "
+                f"optionally 'depth', {_T_KEY!r}, 'depth_scale') or bare intrinsics"
+            )
         try:
             return cls.from_dict(data)
         except CalibrationError as exc:
-            raise CalibrationError(f"{path}: {exc}") from exc
+            raise CalibrationError(f"{path}: {exc}") from None
+
+
+_T_KEY = "T_color_depth"
+
+
+def _within(where: str, parse: Any, value: Any) -> Any:
+    """``parse(value)``, with ``where`` prefixed to a :class:`CalibrationError`."""
+    try:
+        return parse(value)
+    except CalibrationError as exc:
+        raise CalibrationError(f"{where}: {exc}") from None
+
+
+def _depth_scale(value: Any, owner: str = "") -> float:
+    name = f"{owner}.depth_scale" if owner else "depth_scale"
+    scale = as_number(value, name)
+    if not np.isfinite(scale) or scale <= 0:
+        raise CalibrationError(f"{name} must be > 0 (metres/unit), got {short(value)}")
+    return scale

@@ -8,18 +8,33 @@ Channel order (docs/decisions.md, "4-channel order"):
 * Ultralytics 8.4 reads images with more than 3 channels via ``cv2.imread(IMREAD_UNCHANGED)``
   and does not reverse them, so the training tensor holds **B, G, R, D**;
   ``to_network_order`` gives exactly that array for inference.
+
+The marker: an RGBA PNG's alpha is usually opacity, not depth. So ``write_rgbd_png`` puts a
+``tEXt`` chunk with keyword :data:`RGBD_PNG_KEYWORD` (``pickpoint``) right after ``IHDR``,
+holding a small JSON (:func:`rgbd_png_marker`): ``{"rgbd": 1, "channels": "R,G,B,D",
+"depth_code": "linear 1..255, 0 = none", "near_mm": ..., "far_mm": ...}``. Decoders ignore
+ancillary chunks, so OpenCV (and so Ultralytics) decodes the same pixels. ``read_rgbd_png``
+reads a marked PNG as R, G, B, D; an unmarked one whose fourth channel is constant (an ordinary
+RGBA PNG, alpha 255) is refused; an unmarked one with a varying fourth channel (written before
+the marker existed) is read, with one warning per process.
 """
 
 from __future__ import annotations
 
+import json
+import struct
+import warnings
+import zlib
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 
-from pickpoint.errors import ConfigError, DTypeError, FileFormatError, ShapeError
+from pickpoint.errors import ConfigError, DTypeError, FileFormatError, PickpointError, ShapeError
 from pickpoint.rgbd.frame import RGBDFrame
+from pickpoint.rgbd.images import PNG_SIGNATURE, PngHeader, read_image, read_png_header
 
 __all__ = [
     "NEAR_MM",
@@ -30,6 +45,10 @@ __all__ = [
     "to_network_order",
     "write_rgbd_png",
     "read_rgbd_png",
+    "is_rgbd_png",
+    "rgbd_png_marker",
+    "RGBD_PNG_KEYWORD",
+    "UnmarkedRGBDWarning",
 ]
 
 #: Working range of the eye-in-hand camera, seed 002 §2.2.2 (d_L, d_H = 30-100 cm).
@@ -114,29 +133,141 @@ def _check_rgbd(rgbd: np.ndarray) -> np.ndarray:
     return rgbd
 
 
-def write_rgbd_png(path: str | Path, rgbd: np.ndarray) -> Path:
-    """Write an (H, W, 4) uint8 R, G, B, D image as an RGBA PNG (alpha = depth code)."""
+#: ``tEXt`` keyword of the marker chunk ``write_rgbd_png`` puts in every PNG it writes.
+RGBD_PNG_KEYWORD = "pickpoint"
+_IHDR_END = len(PNG_SIGNATURE) + 4 + 4 + 13 + 4  # signature, length, type, data, CRC
+
+
+class UnmarkedRGBDWarning(UserWarning):
+    """A 4-channel PNG without pickpoint's marker was read as R, G, B, D."""
+
+
+@lru_cache(maxsize=8)
+def _marker_chunk(near_mm: float, far_mm: float) -> bytes:
+    """The complete ``tEXt`` chunk (length, type, data, CRC) of the RGB-D marker."""
+    info = {
+        "rgbd": 1,
+        "channels": "R,G,B,D",
+        "depth_code": "linear 1..255, 0 = none",
+        "near_mm": near_mm,
+        "far_mm": far_mm,
+    }
+    data = RGBD_PNG_KEYWORD.encode("latin-1") + b"\0" + json.dumps(info).encode("ascii")
+    return (
+        struct.pack(">I", len(data))
+        + b"tEXt"
+        + data
+        + struct.pack(">I", zlib.crc32(b"tEXt" + data))
+    )
+
+
+def write_rgbd_png(
+    path: str | Path, rgbd: np.ndarray, near_mm: float = NEAR_MM, far_mm: float = FAR_MM
+) -> Path:
+    """Write an (H, W, 4) uint8 R, G, B, D image as a marked RGBA PNG (alpha = depth code).
+
+    Args:
+        path: ``.png`` file to write.
+        rgbd: (H, W, 4) uint8, channels R, G, B, D (:func:`fuse_rgbd`).
+        near_mm, far_mm: the depth range of the code (:func:`encode_depth`), stored in the marker.
+
+    The PNG is OpenCV's encoding plus the marker chunk after ``IHDR``; see the module docstring.
+    """
     path = Path(path)
     rgbd = _check_rgbd(rgbd)
     if path.suffix.lower() != ".png":
         raise FileFormatError(f"{path}: 4-channel images must be written as .png (lossless)")
+    _check_range(near_mm, far_mm)
     # cv2 stores arrays as BGRA, so B, G, R, D in memory gives R, G, B, A in the file.
-    if not cv2.imwrite(str(path), to_network_order(rgbd)):
-        raise FileFormatError(f"{path}: OpenCV could not write the image")
+    ok, buf = cv2.imencode(".png", to_network_order(rgbd))
+    if not ok:
+        raise FileFormatError(f"{path}: OpenCV could not encode the image")
+    png = memoryview(buf).cast("B")
+    if bytes(png[:8]) != PNG_SIGNATURE or bytes(png[12:16]) != b"IHDR":
+        raise FileFormatError(f"{path}: OpenCV's PNG does not start with IHDR")
+    marker = _marker_chunk(float(near_mm), float(far_mm))
+    try:
+        path.write_bytes(b"".join((png[:_IHDR_END], marker, png[_IHDR_END:])))
+    except OSError as exc:
+        raise FileFormatError(f"{path}: cannot write ({exc.strerror or exc})") from None
     return path
 
 
+def rgbd_png_marker(path: str | Path) -> dict[str, Any] | None:
+    """The marker JSON of a PNG written by :func:`write_rgbd_png`, or ``None`` when unmarked.
+
+    Reads only the chunks before the image data. Raises :class:`FileFormatError` for a
+    missing file or a malformed PNG header; a file that is not a PNG gives ``None``.
+    """
+    return _marker(read_png_header(path, (RGBD_PNG_KEYWORD,)))
+
+
+def _marker(header: PngHeader | None) -> dict[str, Any] | None:
+    text = header.text.get(RGBD_PNG_KEYWORD) if header is not None else None
+    if text is None:
+        return None
+    try:
+        info = json.loads(text)
+    except ValueError:
+        return None
+    return info if isinstance(info, dict) and info.get("rgbd") == 1 else None
+
+
+def is_rgbd_png(path: str | Path) -> bool:
+    """True when ``path`` is a PNG carrying pickpoint's RGB-D marker (cheap: header only).
+
+    False for unmarked, non-PNG, missing or unreadable files.
+    """
+    try:
+        return rgbd_png_marker(path) is not None
+    except PickpointError:
+        return False
+
+
+_warned_unmarked = False
+
+
 def read_rgbd_png(path: str | Path) -> np.ndarray:
-    """Read a 4-channel PNG written by :func:`write_rgbd_png` -> (H, W, 4) uint8 R, G, B, D."""
+    """Read a 4-channel PNG written by :func:`write_rgbd_png` -> (H, W, 4) uint8 R, G, B, D.
+
+    The declared size is checked before decoding (:mod:`pickpoint.rgbd.images`).
+
+    Raises:
+        FileFormatError: missing, not a PNG, too many pixels, undecodable; or unmarked with a
+            constant fourth channel (an ordinary RGBA PNG: its alpha is not a depth code).
+        ShapeError: not an 8-bit 4-channel PNG.
+
+    Warns:
+        UnmarkedRGBDWarning: once per process, for an unmarked PNG whose fourth channel varies.
+    """
+    global _warned_unmarked
     path = Path(path)
-    if not path.is_file():
-        raise FileFormatError(f"{path}: 4-channel image not found")
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise FileFormatError(f"{path}: not a readable image")
+    header = read_png_header(path, (RGBD_PNG_KEYWORD,)) if path.is_file() else None
+    if path.is_file() and header is None:
+        raise FileFormatError(
+            f"{path}: not a PNG; 4-channel RGB-D images are PNGs written by write_rgbd_png"
+        )
+    marked = _marker(header) is not None
+    img = read_image(path, cv2.IMREAD_UNCHANGED, "4-channel image")
     if img.ndim != 3 or img.shape[2] != 4 or img.dtype != np.uint8:
         raise ShapeError(
             f"{path}: expected an 8-bit RGBA PNG (colour + depth code), got shape {img.shape} "
             f"{img.dtype}"
         )
+    if not marked:
+        lo, hi, _, _ = cv2.minMaxLoc(img[..., 3])
+        if lo == hi:
+            raise FileFormatError(
+                f"{path}: 4-channel PNG without pickpoint's RGB-D marker whose 4th channel is "
+                f"constant ({int(lo)}): an ordinary RGBA alpha, not a depth code. Write RGB-D "
+                "images with pickpoint.rgbd.write_rgbd_png, or read this one as colour"
+            )
+        if not _warned_unmarked:
+            _warned_unmarked = True
+            warnings.warn(
+                f"{path}: 4-channel PNG not marked as pickpoint RGB-D (written before the marker "
+                "or by another tool); its 4th channel is read as the depth code. Warned once.",
+                UnmarkedRGBDWarning,
+                stacklevel=2,
+            )
     return np.ascontiguousarray(img[..., [2, 1, 0, 3]])

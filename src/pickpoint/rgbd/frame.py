@@ -16,6 +16,7 @@ import numpy as np
 
 from pickpoint.errors import DepthError, DTypeError, FileFormatError, ShapeError
 from pickpoint.rgbd.camera import CameraRig
+from pickpoint.rgbd.images import check_pixels, npy_shape, read_image
 from pickpoint.rgbd.registration import register_depth
 
 __all__ = ["RGBDFrame", "depth_to_mm", "read_color", "read_depth", "write_depth"]
@@ -32,6 +33,8 @@ def depth_to_mm(depth: np.ndarray, name: str = "depth") -> np.ndarray:
     depth = np.asarray(depth)
     if depth.ndim != 2:
         raise ShapeError(f"{name} must be a (H, W) array, got shape {depth.shape}")
+    if depth.size == 0:
+        raise ShapeError(f"{name} is empty: shape {depth.shape}, expected (H, W) with H, W >= 1")
     if depth.dtype == np.uint16:
         return depth
     if not np.issubdtype(depth.dtype, np.floating):
@@ -80,6 +83,11 @@ class RGBDFrame:
             raise ShapeError(f"color must be (H, W, 3) RGB, got shape {color.shape}")
         if color.dtype != np.uint8:
             raise DTypeError(f"color must be uint8, got dtype {color.dtype}")
+        if color.size == 0:
+            raise ShapeError(
+                f"color of frame {self.frame_id or '<unnamed>'} is empty: shape {color.shape}, "
+                "expected (H, W, 3) with H, W >= 1"
+            )
         depth = depth_to_mm(self.depth)
         if not depth.any():
             raise DepthError(
@@ -162,13 +170,12 @@ def _io_pool() -> ThreadPoolExecutor:
 
 
 def read_color(path: str | Path) -> np.ndarray:
-    """Read a colour image file as (H, W, 3) uint8 RGB."""
+    """Read a colour image file as (H, W, 3) uint8 RGB.
+
+    The declared size is checked before decoding (:func:`pickpoint.rgbd.images.read_image`).
+    """
     path = Path(path)
-    if not path.is_file():
-        raise FileFormatError(f"{path}: colour image not found")
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise FileFormatError(f"{path}: not a readable image")
+    img = read_image(path, cv2.IMREAD_UNCHANGED, "colour image")
     if img.dtype != np.uint8:
         raise DTypeError(f"{path}: colour image must be 8-bit, got {img.dtype}")
     if img.ndim == 2 or img.shape[2] != 3:
@@ -179,22 +186,18 @@ def read_color(path: str | Path) -> np.ndarray:
 def read_depth(path: str | Path, depth_scale: float = 0.001) -> np.ndarray:
     """Read a depth file as (H, W) uint16 millimetres.
 
+    The declared size (image header, ``.npy`` header) is checked before decoding
+    (:func:`pickpoint.rgbd.images.read_image`).
+
     Args:
         path: 16-bit single-channel PNG/TIFF, or ``.npy`` of uint16 raw units / float metres.
         depth_scale: metres per raw unit for integer files (0.001 = already millimetres).
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileFormatError(f"{path}: depth file not found")
     if path.suffix.lower() == ".npy":
-        try:
-            depth = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise FileFormatError(f"{path}: not a readable .npy array ({exc})") from exc
+        depth = _read_npy_depth(path)
     else:
-        depth = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if depth is None:
-            raise FileFormatError(f"{path}: not a readable depth image")
+        depth = read_image(path, cv2.IMREAD_UNCHANGED, "depth image")
         if depth.dtype != np.uint16:
             raise DTypeError(
                 f"{path}: depth image must be 16-bit (uint16 millimetres), got {depth.dtype}; "
@@ -211,6 +214,19 @@ def read_depth(path: str | Path, depth_scale: float = 0.001) -> np.ndarray:
         return depth_to_mm(depth, name=str(path))
     except DTypeError as exc:
         raise DTypeError(f"{path}: {exc}") from exc
+
+
+def _read_npy_depth(path: Path) -> np.ndarray:
+    if path.is_dir() or not path.is_file():
+        raise FileFormatError(f"{path}: depth file not found (or a directory)")
+    shape, _ = npy_shape(path)
+    if len(shape) != 2:
+        raise ShapeError(f"{path}: depth must be single-channel (H, W), got shape {shape}")
+    check_pixels(path, shape[1], shape[0], "depth array")
+    try:
+        return np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise FileFormatError(f"{path}: not a readable .npy array ({exc})") from exc
 
 
 def write_depth(path: str | Path, depth_mm: np.ndarray) -> Path:

@@ -4,7 +4,7 @@ Lab colour thresholds (Eq. 1) intersected with a depth window (Eq. 2) give the i
 (Eq. 3), cleaned by morphological opening and closing. The image is cut into a fixed patch grid,
 patches with fewer than ``S_p`` ROI pixels are dropped (Eq. 4), and the remaining patches are
 merged when they touch / lie within a gap of each other or lie near the image border (the
-paper's distance-transform merge).
+paper's distance-based merge; :func:`merge_patches` defines the distance exactly).
 """
 
 from __future__ import annotations
@@ -157,45 +157,67 @@ def merge_patches(
 ) -> np.ndarray:
     """Merge kept patches (seed 002 §2.2.2, last paragraph).
 
-    Patches whose separation is at most ``gap`` pixels (0 = touching, including diagonally) are
-    merged into their bounding rectangle, found with a distance transform of the patch map.
+    The *separation* of two patches is the number of empty pixels between them along the
+    axis where they are farther apart: the Chebyshev distance between their nearest pixels
+    minus 1. So side-by-side or corner-to-corner patches are 0 apart, patches with ``k`` empty
+    columns (or ``k`` empty rows, or both, diagonally) between them are ``k`` apart, and
+    overlapping patches are -1 apart. Patches whose separation is at most ``gap`` are linked,
+    and each chain of links (single linkage) is merged into its bounding rectangle.
+
     A merged rectangle closer than ``border`` pixels to an image edge is extended to that edge,
     so fruit cut by the border are not split.
 
+    Implementation: the patch map is dilated by a ``(gap + 1) x (gap + 1)`` square and cut into
+    8-connected components. Two dilated patches overlap or touch exactly when their pixels are
+    at most ``gap + 1`` apart in Chebyshev distance, i.e. separated by at most ``gap``; this is
+    exact for every ``gap``, even or odd.
+
     Args:
-        patches: (N, 4) rectangles ``x0, y0, x1, y1`` (exclusive ends).
-        image_size: ``(width, height)``.
+        patches: (N, 4) int rectangles ``x0, y0, x1, y1`` (exclusive ends), inside the image.
+        image_size: ``(width, height)`` in pixels.
+        gap: largest separation (pixels) of two patches that are merged; 0 = touching.
+        border: snapping distance (pixels) to the image edges; 0 = no snapping.
 
     Returns:
         (M, 4) int64 merged rectangles, sorted by (y0, x0).
+
+    Example:
+        >>> merge_patches(np.array([[0, 0, 10, 10], [13, 13, 20, 20]]), (32, 32), gap=3).tolist()
+        [[0, 0, 20, 20]]
     """
     patches = np.asarray(patches, dtype=np.int64).reshape(-1, 4)
-    w, h = image_size
-    if patches.size == 0:
-        return patches
+    w, h = int(image_size[0]), int(image_size[1])
     if gap < 0 or border < 0:
         raise ConfigError(f"gap and border must be >= 0, got {gap}, {border}")
+    if patches.size == 0:
+        return patches
+    x0, y0, x1, y1 = patches.T
+    bad = (x0 < 0) | (y0 < 0) | (x1 > w) | (y1 > h) | (x1 <= x0) | (y1 <= y0)
+    if bad.any():
+        raise ShapeError(
+            f"patch {patches[np.argmax(bad)].tolist()} is empty or outside the {w}x{h} image; "
+            "expected 0 <= x0 < x1 <= width and 0 <= y0 < y1 <= height"
+        )
     occupied = np.zeros((h, w), dtype=np.uint8)
-    for x0, y0, x1, y1 in patches:  # N patches, not pixels
-        occupied[y0:y1, x0:x1] = 1
-    # Pixels within gap/2 of a patch join it; two patches <= gap apart then share a component.
-    dist = cv2.distanceTransform(1 - occupied, cv2.DIST_L2, 5)
-    grown = (dist <= gap / 2.0 + 0.5).astype(np.uint8)
-    _, labels = cv2.connectedComponents(grown, connectivity=8)
-    comp = labels[patches[:, 1], patches[:, 0]]
+    for px0, py0, px1, py1 in patches:  # N patches, not pixels
+        occupied[py0:py1, px0:px1] = 1
+    if gap > 0:
+        occupied = cv2.dilate(occupied, np.ones((gap + 1, gap + 1), np.uint8))
+    _, labels = cv2.connectedComponents(occupied, connectivity=8)
+    comp = labels[y0, x0]
     out = []
     for c in np.unique(comp):
         sel = patches[comp == c]
-        x0, y0 = sel[:, 0].min(), sel[:, 1].min()
-        x1, y1 = sel[:, 2].max(), sel[:, 3].max()
-        if x0 < border:
-            x0 = 0
-        if y0 < border:
-            y0 = 0
-        if w - x1 < border:
-            x1 = w
-        if h - y1 < border:
-            y1 = h
-        out.append((x0, y0, x1, y1))
+        mx0, my0 = sel[:, 0].min(), sel[:, 1].min()
+        mx1, my1 = sel[:, 2].max(), sel[:, 3].max()
+        if mx0 < border:
+            mx0 = 0
+        if my0 < border:
+            my0 = 0
+        if w - mx1 < border:
+            mx1 = w
+        if h - my1 < border:
+            my1 = h
+        out.append((mx0, my0, mx1, my1))
     out_arr = np.array(out, dtype=np.int64)
     return out_arr[np.lexsort((out_arr[:, 0], out_arr[:, 1]))]

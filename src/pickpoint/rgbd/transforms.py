@@ -19,18 +19,21 @@ Tolerances (documented in docs/trust.md):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pickpoint.errors import CalibrationError
+from pickpoint.rgbd._parse import as_number, as_numbers, read_structured_file, short
 
 __all__ = [
     "MAX_TRANSLATION_M",
     "ORTHONORMAL_ATOL",
     "check_rigid_transform",
     "load_hand_eye",
+    "realsense_extrinsics",
 ]
 
 #: Largest accepted translation of a user transform, metres.
@@ -48,7 +51,8 @@ def check_rigid_transform(
     """Return ``value`` as a validated (4, 4) float64 rigid transform in metres.
 
     Args:
-        value: anything ``np.asarray`` turns into a 4x4 array of numbers.
+        value: a (4, 4) numeric array, or 4 rows of 4 numbers (ints, floats or numeric text
+            such as PyYAML's ``"1e-3"``; booleans and other text are refused).
         name: what the transform is called in the error (e.g. ``"rig.yaml: T_color_depth"``).
         max_translation_m: largest accepted ``|t|``; ``None`` disables the bound.
         atol: tolerance of the orthonormality and determinant checks.
@@ -64,16 +68,7 @@ def check_rigid_transform(
         >>> T.shape, float(T[0, 3])
         ((4, 4), 0.1)
     """
-    if isinstance(value, str | bytes):
-        raise CalibrationError(f"{name} must be a 4x4 matrix of numbers, got the text {value!r}")
-    try:
-        T = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise CalibrationError(
-            f"{name} must be a 4x4 matrix of numbers (rows of equal length), got {value!r:.200}"
-        ) from None
-    if T.shape != (4, 4):
-        raise CalibrationError(f"{name} must be a 4x4 homogeneous transform, got shape {T.shape}")
+    T = _as_matrix(value, name)
     if not np.all(np.isfinite(T)):
         raise CalibrationError(f"{name} contains NaN or inf: {T.tolist()}")
     if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], rtol=0.0, atol=1e-9):
@@ -100,24 +95,91 @@ def check_rigid_transform(
     return T
 
 
+def _as_matrix(value: Any, name: str) -> np.ndarray:
+    """(4, 4) float64 from a numeric array or 4 rows of 4 numbers (numbers as in ``_parse``)."""
+    expected = f"{name} must be a 4x4 homogeneous transform (4 rows of 4 numbers)"
+    if isinstance(value, np.ndarray) and value.dtype.kind in "iuf":
+        if value.shape != (4, 4):
+            raise CalibrationError(f"{expected}, got shape {value.shape}")
+        return value.astype(np.float64)
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, str | bytes):
+        raise CalibrationError(
+            f"{name} must be a 4x4 matrix of numbers, got the text {short(value)}"
+        )
+    expected = f"{name} must be a 4x4 homogeneous transform (4 rows of 4 numbers)"
+    if not isinstance(value, Sequence):
+        raise CalibrationError(f"{expected}, got {type(value).__name__} {short(value)}")
+    rows = [r.tolist() if isinstance(r, np.ndarray) else r for r in value[:5]]
+    for i, row in enumerate(rows):
+        if isinstance(row, str | bytes) or not isinstance(row, Sequence):
+            raise CalibrationError(f"{expected}; row {i} is {type(row).__name__} {short(row)}")
+    if len(value) != 4:
+        raise CalibrationError(f"{expected}, got {len(value)} rows")
+    lengths = [len(r) for r in rows]
+    if len(set(lengths)) > 1:
+        raise CalibrationError(f"{expected}; its rows are ragged, with {lengths} entries")
+    if lengths[0] != 4:
+        raise CalibrationError(f"{expected}; its rows have {lengths[0]} entries")
+    return np.array(
+        [
+            [as_number(v, f"{name}[{i}][{j}]") for j, v in enumerate(row)]
+            for i, row in enumerate(rows)
+        ],
+        dtype=np.float64,
+    )
+
+
 def load_hand_eye(path: str | Path, key: str = "T_base_camera") -> np.ndarray:
     """Read and validate a hand-eye result (4x4, metres) from YAML/JSON.
 
     The file holds a bare 4x4 list, or a mapping with ``key`` (default ``T_base_camera``).
+    ``.json`` files are read as JSON, everything else as YAML.
 
     Raises:
-        FileFormatError: missing or unparsable file. CalibrationError: no such key, or the
-        matrix fails :func:`check_rigid_transform` (the message names the file).
+        FileFormatError: missing file, a directory, not UTF-8, not valid YAML/JSON.
+        CalibrationError: empty, no such key, or the matrix fails :func:`check_rigid_transform`
+            (the message names the file and the key).
     """
-    from pickpoint.files import read_yaml
-
-    data = read_yaml(path, "hand-eye file")
+    data = read_structured_file(path, "hand-eye file")
     if isinstance(data, dict):
         if key not in data:
+            found = ", ".join(repr(k) for k in list(data)[:5])
             raise CalibrationError(
-                f"{path}: no field {key!r}; expected a 4x4 list or a mapping with {key!r}"
+                f"{path}: no field {key!r} (found {found or 'nothing'}); expected a 4x4 list or "
+                f"a mapping with {key!r}"
             )
         data = data[key]
     if data is None:
-        raise CalibrationError(f"{path}: empty; expected the 4x4 {key} in metres")
+        raise CalibrationError(f"{path}: {key} is empty; expected the 4x4 {key} in metres")
     return check_rigid_transform(data, f"{path}: {key}")
+
+
+def realsense_extrinsics(data: Any, where: str = "depth_to_color") -> np.ndarray:
+    """Validated (4, 4) from an ``rs2_extrinsics`` dict, e.g. a rig file's ``depth_to_color``.
+
+    Args:
+        data: ``{"rotation": [9 numbers], "translation": [3 numbers]}``; librealsense stores the
+            rotation column-major, the translation in metres.
+        where: the field's name in errors.
+    """
+    expected = "'rotation' (9 numbers, column-major) and 'translation' (3 numbers, metres)"
+    if not isinstance(data, dict):
+        raise CalibrationError(
+            f"{where} must be a mapping with {expected}, got {type(data).__name__} {short(data)}"
+        )
+    for key in ("rotation", "translation"):
+        if key not in data:
+            raise CalibrationError(f"{where} is missing field {key!r}; expected {expected}")
+    rot = data["rotation"]
+    if isinstance(rot, list | tuple) and any(isinstance(r, list | tuple) for r in rot):
+        raise CalibrationError(
+            f"{where}.rotation must be a flat list of 9 numbers (column-major, as librealsense "
+            f"writes it), got nested lists {short(rot)}"
+        )
+    rot9 = as_numbers(rot, f"{where}.rotation", 9)
+    T = np.eye(4)
+    T[:3, :3] = np.reshape(rot9, (3, 3)).T
+    T[:3, 3] = as_numbers(data["translation"], f"{where}.translation", 3)
+    return check_rigid_transform(T, where)
