@@ -30,3 +30,34 @@ def fake_results(rows, kpts, shape=(480, 640)):
     kp = torch.tensor(kpts, dtype=torch.float32).reshape(-1, 1, 3)
     img = np.zeros((*shape, 3), np.uint8)
     return Results(img, path="fake.png", names=NAMES, boxes=boxes, keypoints=kp)
+
+
+@pytest.fixture(scope="session")
+def untrained_ckpt(tmp_path_factory, untrained):
+    """The untrained model saved as a checkpoint, for CLI runs (``--model PATH``)."""
+    path = tmp_path_factory.mktemp("ckpt") / "untrained.pt"
+    untrained.save(path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def toy_rgbd():
+    """(colour RGB, depth mm, intrinsics) of the 320x240 analytic toy scene."""
+    from pickpoint.rgbd.toyscene import ToyScene, render_toy_scene
+
+    intr = Intrinsics(400.0, 400.0, 159.5, 119.5, 320, 240)
+    color, depth, _ = render_toy_scene(ToyScene(), intr)
+    return color, depth, intr
+
+
+def write_pairs(folder, stems, toy, rig=True):
+    """Write ``<stem>_color.png`` + ``<stem>_depth.png`` of the toy scene (and rig.yaml)."""
+    from pickpoint.rgbd import RGBDFrame
+
+    color, depth, intr = toy
+    folder.mkdir(parents=True, exist_ok=True)
+    for stem in stems:
+        RGBDFrame(color, depth).save(folder / f"{stem}_color.png", folder / f"{stem}_depth.png")
+    if rig:
+        CameraRig.from_intrinsics(intr).save(folder / "rig.yaml")
+    return folder

@@ -10,10 +10,8 @@ from pickpoint.rgbd.toyscene import ToyScene, render_toy_scene
 
 
 @pytest.fixture(scope="module")
-def ckpt(tmp_path_factory, untrained):
-    path = tmp_path_factory.mktemp("ckpt") / "untrained.pt"
-    untrained.save(path)
-    return path
+def ckpt(untrained_ckpt):
+    return untrained_ckpt
 
 
 @pytest.fixture
@@ -57,8 +55,11 @@ def test_four_channel_png_and_single_pair(folder, ckpt, tmp_path):
 def test_colour_only_for_rgbd_model_is_a_clear_error(folder, ckpt, tmp_path, capsys):
     code = main(["detect", str(folder / "a_color.png"), "--model", str(ckpt),
                  "--out", str(tmp_path / "o"), "--imgsz", "160"])  # fmt: skip
-    assert code == 2
-    assert "RGB-D input (4 channels)" in capsys.readouterr().err
+    assert code == 1  # a failed frame, reported and counted, not an abort
+    captured = capsys.readouterr()
+    assert f"skipped {folder / 'a_color.png'}: no depth file for this frame" in captured.err
+    assert "RGB-D input (4 channels)" in captured.err and "Traceback" not in captured.err
+    assert "0 frames, 0 targets, 1 failed" in captured.out
 
 
 def test_hand_eye_file_errors(tmp_path):

@@ -22,7 +22,6 @@ Layout (all paths relative; see docs/data.md)::
 from __future__ import annotations
 
 import json
-import sys
 import time
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -40,44 +39,10 @@ from pickpoint.data.synth import CLASS_NAMES, SceneGenerator, SynthFrame, SynthP
 from pickpoint.data.synth.labels import rle_encode_box
 from pickpoint.data.synth.scene import KIND_NAMES
 from pickpoint.errors import ConfigError, FileFormatError
+from pickpoint.files import INCOMPLETE_MARKER
+from pickpoint.progress import progress as progress_bar
 
 KPT_NAMES = ("p1",)  # the picking point (seed 000 Fig. 3)
-
-
-class Progress:
-    """Minimal progress bar on stderr (no dependency): count, rate and ETA."""
-
-    def __init__(
-        self, total: int, label: str = "", stream: Any = None, enabled: bool = True
-    ) -> None:
-        self.total, self.label, self.n = total, label, 0
-        self.stream = stream or sys.stderr
-        self.enabled = enabled
-        self.t0 = time.perf_counter()
-        self._last = -1.0
-        self.tty = getattr(self.stream, "isatty", lambda: False)()
-
-    def update(self, k: int = 1) -> None:
-        self.n += k
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if self.n < self.total and now - self._last < (0.2 if self.tty else 5.0):
-            return
-        self._last = now
-        el = now - self.t0
-        rate = self.n / el if el > 0 else 0.0
-        eta = (self.total - self.n) / rate if rate > 0 else 0.0
-        w = 30
-        fill = int(w * self.n / max(self.total, 1))
-        msg = (
-            f"{self.label} {self.n}/{self.total} [{'#' * fill}{'.' * (w - fill)}] "
-            f"{rate:.1f} it/s ETA {eta:.0f}s"
-        )
-        self.stream.write(("\r" + msg) if self.tty else msg + "\n")
-        if self.tty and self.n >= self.total:
-            self.stream.write("\n")
-        self.stream.flush()
 
 
 def _r(v: float, nd: int = 6) -> float:
@@ -290,15 +255,39 @@ def _prepare_out(out: Path, overwrite: bool) -> None:
     if not out.exists() or not any(out.iterdir()):
         return
     if not overwrite:
+        if (out / INCOMPLETE_MARKER).exists():
+            raise ConfigError(
+                f"synth: --out {out} holds an interrupted run ({INCOMPLETE_MARKER} is there); "
+                "pass --overwrite to write it again, or choose a new folder"
+            )
         raise ConfigError(
             f"synth: --out {out} is not empty; choose a new folder or pass --overwrite"
         )
+    _mark_incomplete(out)  # first: a removal cut short must not leave a "complete" folder
     for name in _OUTPUTS:
         p = out / name
         if p.is_dir():
             shutil.rmtree(p)
         elif p.exists():
             p.unlink()
+
+
+#: Name prefix of the background PNG-writer thread of :func:`write_dataset`.
+WRITER_THREAD_PREFIX = "pickpoint-synth-writer"
+
+
+def _mark_incomplete(out: Path) -> None:
+    """Create ``out`` with :data:`INCOMPLETE_MARKER` in it, before any other file is written;
+    :func:`write_dataset` removes the marker after its last file (``synth.yaml``)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / INCOMPLETE_MARKER).write_text(
+            "pickpoint synth is writing this folder (or was interrupted): do not train on it; "
+            "run `pickpoint synth --overwrite` to write it again\n",
+            encoding="utf-8",
+        )
+    except OSError as exc:
+        raise FileFormatError(f"synth: cannot write to --out {out} ({exc})") from None
 
 
 def write_dataset(
@@ -316,7 +305,14 @@ def write_dataset(
     sheet_frames: int = 6,
     overwrite: bool = False,
 ) -> DatasetStats:
-    """Generate ``n`` frames into ``out`` (see the module docstring for the layout)."""
+    """Generate ``n`` frames into ``out`` (see the module docstring for the layout).
+
+    ``out`` carries :data:`pickpoint.files.INCOMPLETE_MARKER` from before the first file until
+    after the last one, so an interrupted run (Ctrl-C, a full disk) leaves a folder that
+    :func:`pickpoint.files.check_complete` refuses; ``overwrite=True`` writes it again. On
+    Ctrl-C the background writer is shut down and a ``KeyboardInterrupt`` saying how many
+    frames were written is raised.
+    """
     import yaml
 
     from pickpoint.data.formats import coco as coco_fmt
@@ -335,6 +331,7 @@ def write_dataset(
     params = params or SynthParams()
     out = Path(out)
     _prepare_out(out, overwrite)
+    _mark_incomplete(out)
     gen = SceneGenerator(params, seed)
     ids = [gen.frame_id(i) for i in range(n)]
     split_of = split_sources(ids, ratios, seed)
@@ -348,76 +345,94 @@ def write_dataset(
     stats = DatasetStats()
     coco_images: dict[str, list[ImageAnn]] = {s: [] for s in SPLITS}
     sheet_list: list[SynthFrame] = []
-    bar = Progress(n, "synth", enabled=progress)
     t0 = time.perf_counter()
     flip_idx = [0]
-    pool = ThreadPoolExecutor(max_workers=1)
+    bar = progress_bar(n, "synth", enabled=progress)
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=WRITER_THREAD_PREFIX)
     jobs: list[Future] = []
-    for i, fid in enumerate(ids):
-        frame = gen.frame(i)
-        split = split_of[fid]
-        ann = frame_annotation(frame, occluded_visibility)
-        # raw ground truth
-        # PNG encoding runs in a background thread (OpenCV releases the GIL) while the next
-        # frame renders; file contents do not depend on the order, so bytes stay identical
-        jobs.append(pool.submit(_imwrite, raw / f"{fid}_color.png", frame.color[..., ::-1].copy()))
-        jobs.append(pool.submit(_imwrite, raw / f"{fid}_depth.png", frame.depth_mm))
-        jobs.append(
-            pool.submit(_imwrite, raw / f"{fid}_instances.png", frame.instances.astype(np.uint16))
-        )
-        gt = ground_truth(frame, split, seed, i)
-        (raw / f"{fid}.json").write_text(json.dumps(gt, separators=(",", ":")), encoding="utf-8")
-        # training images (+ augmented copies, which stay in the source's split)
-        sample = Sample(frame.color, frame.depth_mm, ann)
-        rng_aug = np.random.default_rng([seed, i, 1])
-        if augment == "x5":
-            variants = augment_x5(sample, rng_aug, flip_idx)
-        elif augment == "x7":
-            variants = augment_x7(
-                sample, rng_aug, pickable_rule=(0, 1), keep_occluded=occluded_visibility == 1
+    try:
+        for i, fid in enumerate(ids):
+            frame = gen.frame(i)
+            split = split_of[fid]
+            ann = frame_annotation(frame, occluded_visibility)
+            # raw ground truth
+            # PNG encoding runs in a background thread (OpenCV releases the GIL) while the next
+            # frame renders; file contents do not depend on the order, so bytes stay identical
+            jobs.append(
+                pool.submit(_imwrite, raw / f"{fid}_color.png", frame.color[..., ::-1].copy())
             )
-        else:
-            variants = [("orig", sample)]
-        for suffix, s in variants:
-            name = fid if suffix == "orig" else f"{fid}_{suffix}"
-            a = ImageAnn(f"images/{split}/{name}.png", s.ann.width, s.ann.height, s.ann.objects)
-            if s.depth.any():
-                fused = fuse_rgbd(RGBDFrame(s.color, s.depth, frame_id=name))
-            else:  # nothing within sensor range (possible with custom params): depth code 0
-                fused = np.concatenate([s.color, np.zeros_like(s.color[..., :1])], axis=2)
-            jobs.append(pool.submit(write_rgbd_png, out / "images" / split / f"{name}.png", fused))
-            write_labels(out / "labels" / split / f"{name}.txt", a)
-            coco_images[split].append(a)
-            stats.images += 1
-            stats.per_split[split] += 1
-        if labelme:
-            d = out / "labelme" / split
-            d.mkdir(parents=True, exist_ok=True)
-            lm = labelme_fmt.to_labelme(
-                ann, CLASS_NAMES, KPT_NAMES, image_path=f"../../raw/{fid}_color.png"
+            jobs.append(pool.submit(_imwrite, raw / f"{fid}_depth.png", frame.depth_mm))
+            jobs.append(
+                pool.submit(
+                    _imwrite, raw / f"{fid}_instances.png", frame.instances.astype(np.uint16)
+                )
             )
-            (d / f"{fid}.json").write_text(json.dumps(lm, indent=1), encoding="utf-8")
-        stats.frames += 1
-        for b in frame.labels.bunches:
-            if b.labelled:
-                stats.pickable += b.cls == 0
-                stats.non_pickable += b.cls == 1
-            elif b.visible_px > 0:
-                stats.unlabelled_bunches += 1
-        for f in frame.labels.fruits:
-            if f.visible_px > 0:
-                stats.fruits_visible += 1
-                stats.ripeness[f.ripeness] = stats.ripeness.get(f.ripeness, 0) + 1
-        if sheet and len(sheet_list) < sheet_frames:
-            sheet_list.append(frame)
-        bar.update()
-        if len(jobs) > 16:  # bound memory; surface errors early
-            for j in jobs:
-                j.result()
-            jobs = []
-    for j in jobs:
-        j.result()
-    pool.shutdown()
+            gt = ground_truth(frame, split, seed, i)
+            (raw / f"{fid}.json").write_text(
+                json.dumps(gt, separators=(",", ":")), encoding="utf-8"
+            )
+            # training images (+ augmented copies, which stay in the source's split)
+            sample = Sample(frame.color, frame.depth_mm, ann)
+            rng_aug = np.random.default_rng([seed, i, 1])
+            if augment == "x5":
+                variants = augment_x5(sample, rng_aug, flip_idx)
+            elif augment == "x7":
+                variants = augment_x7(
+                    sample, rng_aug, pickable_rule=(0, 1), keep_occluded=occluded_visibility == 1
+                )
+            else:
+                variants = [("orig", sample)]
+            for suffix, s in variants:
+                name = fid if suffix == "orig" else f"{fid}_{suffix}"
+                a = ImageAnn(f"images/{split}/{name}.png", s.ann.width, s.ann.height, s.ann.objects)
+                if s.depth.any():
+                    fused = fuse_rgbd(RGBDFrame(s.color, s.depth, frame_id=name))
+                else:  # nothing within sensor range (possible with custom params): depth code 0
+                    fused = np.concatenate([s.color, np.zeros_like(s.color[..., :1])], axis=2)
+                jobs.append(
+                    pool.submit(write_rgbd_png, out / "images" / split / f"{name}.png", fused)
+                )
+                write_labels(out / "labels" / split / f"{name}.txt", a)
+                coco_images[split].append(a)
+                stats.images += 1
+                stats.per_split[split] += 1
+            if labelme:
+                d = out / "labelme" / split
+                d.mkdir(parents=True, exist_ok=True)
+                lm = labelme_fmt.to_labelme(
+                    ann, CLASS_NAMES, KPT_NAMES, image_path=f"../../raw/{fid}_color.png"
+                )
+                (d / f"{fid}.json").write_text(json.dumps(lm, indent=1), encoding="utf-8")
+            stats.frames += 1
+            for b in frame.labels.bunches:
+                if b.labelled:
+                    stats.pickable += b.cls == 0
+                    stats.non_pickable += b.cls == 1
+                elif b.visible_px > 0:
+                    stats.unlabelled_bunches += 1
+            for f in frame.labels.fruits:
+                if f.visible_px > 0:
+                    stats.fruits_visible += 1
+                    stats.ripeness[f.ripeness] = stats.ripeness.get(f.ripeness, 0) + 1
+            if sheet and len(sheet_list) < sheet_frames:
+                sheet_list.append(frame)
+            bar.update()
+            if len(jobs) > 16:  # bound memory; surface errors early
+                for j in jobs:
+                    j.result()
+                jobs = []
+        for j in jobs:
+            j.result()
+    except KeyboardInterrupt:
+        raise KeyboardInterrupt(
+            f"stopped after {stats.frames} of {n} frames; {out} is incomplete and keeps "
+            f"{INCOMPLETE_MARKER} (write it again with --overwrite)"
+        ) from None
+    finally:
+        # On Ctrl-C or an error: drop the queued PNG writes and wait for the one in progress,
+        # so that no background thread writes into OUT after this function has returned.
+        pool.shutdown(wait=True, cancel_futures=True)
+        bar.close()
     write_data_yaml(out / "data.yaml", CLASS_NAMES, (1, 3), flip_idx, channels=4)
     if coco:
         (out / "annotations").mkdir(exist_ok=True)
@@ -438,4 +453,5 @@ def write_dataset(
         "stats": stats.to_dict(),
     }
     (out / "synth.yaml").write_text(yaml.safe_dump(meta, sort_keys=False), encoding="utf-8")
+    (out / INCOMPLETE_MARKER).unlink()  # the last step: OUT is complete from here on
     return stats

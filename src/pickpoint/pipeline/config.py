@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import numbers
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -61,25 +64,105 @@ class PerceptionConfig:
     device: str = "cpu"
 
     def __post_init__(self) -> None:
+        self._check_types()
         if not 0 <= self.near_mm < self.far_mm:
-            raise ConfigError(f"need 0 <= near_mm < far_mm, got {self.near_mm}, {self.far_mm}")
+            raise ConfigError(
+                f"PerceptionConfig: need 0 <= near_mm < far_mm, got {self.near_mm}, {self.far_mm}"
+            )
         for name in ("conf", "iou", "keypoint_conf"):
             if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ConfigError(f"PerceptionConfig.{name} must be in [0, 1]")
+                raise ConfigError(
+                    f"PerceptionConfig.{name} must be in [0, 1], got {getattr(self, name)}"
+                )
         for name in ("depth_percentile", "box_depth_percentile"):
             if not 0.0 <= getattr(self, name) <= 100.0:
-                raise ConfigError(f"PerceptionConfig.{name} must be in [0, 100]")
+                raise ConfigError(
+                    f"PerceptionConfig.{name} must be in [0, 100], got {getattr(self, name)}"
+                )
+        for name in ("surface_margin_mm", "merge_radius_mm"):
+            if getattr(self, name) is not None and getattr(self, name) < 0:
+                raise ConfigError(
+                    f"PerceptionConfig.{name} must be >= 0 or null, got {getattr(self, name)}"
+                )
         if not 1 <= self.depth_window_growth <= 3:
-            raise ConfigError("PerceptionConfig.depth_window_growth must be 1, 2 or 3")
-        if self.depth_window_px < 0 or (self.imgsz is not None and self.imgsz < 32):
-            raise ConfigError("depth_window_px must be >= 0 and imgsz >= 32")
+            raise ConfigError(
+                "PerceptionConfig.depth_window_growth must be 1, 2 or 3, got "
+                f"{self.depth_window_growth}"
+            )
+        if self.depth_window_px < 0:
+            raise ConfigError(
+                f"PerceptionConfig.depth_window_px must be >= 0, got {self.depth_window_px}"
+            )
+        if self.imgsz is not None and self.imgsz < 32:
+            raise ConfigError(f"PerceptionConfig.imgsz must be >= 32 or null, got {self.imgsz}")
         from pickpoint.pipeline.ordering import STRATEGIES
 
         if self.ordering not in STRATEGIES:
             raise ConfigError(
-                f"unknown ordering {self.ordering!r}; choose one of {sorted(STRATEGIES)}"
+                f"PerceptionConfig.ordering: unknown strategy {self.ordering!r}; choose one of "
+                f"{sorted(STRATEGIES)}"
             )
-        object.__setattr__(self, "pickable_names", tuple(self.pickable_names))
+
+    def _check_types(self) -> None:
+        """Refuse wrong-typed values (a YAML ``near_mm: abc``, ``conf: [1]``, ``imgsz: 1.5``,
+        ``true`` for a number) naming the field and the expected type; normalise the rest
+        (numbers to ``float``, ``pickable_names`` to a tuple, an integer ``device`` to text)."""
+
+        def fail(name: str, expected: str) -> ConfigError:
+            value = getattr(self, name)
+            return ConfigError(
+                f"PerceptionConfig.{name} must be {expected}, got {_show(value)} "
+                f"({type(value).__name__})"
+            )
+
+        def number(name: str, optional: bool = False) -> None:
+            v = getattr(self, name)
+            if optional and v is None:
+                return
+            expected = "a finite number" + (" or null" if optional else "")
+            if isinstance(v, bool) or not isinstance(v, numbers.Real):
+                raise fail(name, expected)
+            try:
+                f = float(v)
+            except (OverflowError, ValueError):
+                raise fail(name, expected) from None
+            if not math.isfinite(f):
+                raise fail(name, expected)
+            object.__setattr__(self, name, f)
+
+        def integer(name: str, optional: bool = False) -> None:
+            v = getattr(self, name)
+            if optional and v is None:
+                return
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+                raise fail(name, "an integer" + (" or null" if optional else ""))
+            object.__setattr__(self, name, int(v))
+
+        for name in ("near_mm", "far_mm", "conf", "iou", "keypoint_conf", "depth_percentile",
+                     "box_depth_percentile"):  # fmt: skip
+            number(name)
+        for name in ("surface_margin_mm", "merge_radius_mm"):
+            number(name, optional=True)
+        integer("imgsz", optional=True)
+        for name in ("depth_window_px", "depth_window_growth"):
+            integer(name)
+        if not isinstance(self.ordering, str):
+            raise fail("ordering", "a strategy name (text)")
+        names = self.pickable_names
+        if isinstance(names, str | bytes) or not isinstance(names, list | tuple):
+            raise fail("pickable_names", "a list of class names")
+        for i, v in enumerate(names):
+            if not isinstance(v, str):
+                raise ConfigError(
+                    f"PerceptionConfig.pickable_names[{i}] must be a class name (text), got "
+                    f"{_show(v)} ({type(v).__name__})"
+                )
+        object.__setattr__(self, "pickable_names", tuple(names))
+        device = self.device
+        if isinstance(device, numbers.Integral) and not isinstance(device, bool):
+            object.__setattr__(self, "device", str(int(device)))  # YAML `device: 0`
+        elif not isinstance(device, str):
+            raise fail("device", 'a torch device name ("cpu", "0", "0,1", ...)')
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -87,17 +170,41 @@ class PerceptionConfig:
         return d
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> PerceptionConfig:
+    def from_dict(cls, data: Mapping[str, Any]) -> PerceptionConfig:
+        """Build from a mapping of field names (e.g. parsed YAML); unknown keys and wrong-typed
+        values raise :class:`ConfigError` naming the field."""
+        if not isinstance(data, Mapping):
+            raise ConfigError(
+                "PerceptionConfig must be a mapping of field: value, got "
+                f"{type(data).__name__} {_show(data)}"
+            )
         known = {f.name for f in fields(cls)}
-        unknown = set(data) - known
+        unknown = [k for k in data if k not in known]
         if unknown:
-            raise ConfigError(f"unknown PerceptionConfig keys {sorted(unknown)}")
+            raise ConfigError(
+                f"unknown PerceptionConfig keys {', '.join(sorted(_show(k) for k in unknown))}; "
+                f"known: {', '.join(sorted(known))}"
+            )
         return cls(**data)
 
     @classmethod
     def load(cls, path: str | Path) -> PerceptionConfig:
-        data = read_yaml(path, "config file") or {}
+        """Read a YAML (or JSON) file of :class:`PerceptionConfig` fields; errors name the file."""
+        data = read_yaml(path, "config file")
+        if data is None:
+            data = {}
+        if not isinstance(data, dict):
+            raise ConfigError(
+                f"{path}: a config file must be a mapping of PerceptionConfig fields "
+                f"(near_mm: 300, ...), got a {type(data).__name__}"
+            )
         try:
             return cls.from_dict(data)
         except ConfigError as exc:
-            raise ConfigError(f"{path}: {exc}") from exc
+            raise ConfigError(f"{path}: {exc}") from None
+
+
+def _show(value: Any, limit: int = 60) -> str:
+    """Short ``repr`` for messages (a YAML value can be a long list)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."

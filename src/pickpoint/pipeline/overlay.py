@@ -31,17 +31,19 @@ def draw_result(image_rgb: np.ndarray, result: HarvestResult, thickness: int = 2
     names = result.class_names()
     scale = max(0.35, min(out.shape[:2]) / 1200)
     for i in range(len(result)):
+        if not np.all(np.isfinite(result.xyxy[i])):  # a loaded result may carry null boxes
+            continue
         x0, y0, x1, y1 = (int(round(v)) for v in result.xyxy[i])
         colour = CLASS_COLOURS[bool(result.pickable[i])]
         cv2.rectangle(out, (x0, y0), (x1, y1), colour, thickness)
         label = f"{names[i]} {result.confidence[i]:.2f}"
         if result.order[i] >= 0:
             label = f"#{result.order[i] + 1} " + label
-        if np.isfinite(result.pick_xy[i, 0]):
+        if np.all(np.isfinite(result.pick_xy[i])):
             px, py = (int(round(v)) for v in result.pick_xy[i])
             cv2.drawMarker(out, (px, py), POINT_COLOUR, cv2.MARKER_CROSS, 14, thickness)
         lines = [label]
-        if np.isfinite(result.xyz_camera[i, 0]):
+        if np.all(np.isfinite(result.xyz_camera[i])):
             x, y, z = result.xyz_camera[i] * 1000
             lines.append(f"xyz {x:.0f},{y:.0f},{z:.0f} mm")
         for k, text in enumerate(lines):

@@ -13,6 +13,7 @@ Stages (each timed in ``HarvestResult.timings_ms``):
 from __future__ import annotations
 
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -27,12 +28,25 @@ from pickpoint.rgbd.camera import CameraRig
 from pickpoint.rgbd.encode import decode_depth, encode_depth, to_network_order
 from pickpoint.rgbd.frame import RGBDFrame
 from pickpoint.rgbd.geometry import back_project, box_depth, surface_depth, transform_points
+from pickpoint.rgbd.transforms import check_rigid_transform
 
-__all__ = ["HarvestPerception", "DepthRequiredError", "model_channels"]
+__all__ = ["HarvestPerception", "DepthRequiredError", "NoRigWarning", "model_channels"]
 
 
 class DepthRequiredError(PickpointError, ValueError):
     """An RGB-D model was given a frame without depth."""
+
+
+class NoRigWarning(UserWarning):
+    """Frames reach :class:`HarvestPerception` without a camera rig: depth is measured but no
+    3D point, base-frame point or harvest order can be computed. Issued once per instance."""
+
+
+NO_RIG_MESSAGE = (
+    "no camera rig (intrinsics) given and the frame carries none: depth is measured, but no 3D "
+    "picking points (xyz_camera, xyz_base) and no harvest order will be computed; pass a rig "
+    "(CLI: --rig RIG.yaml, or a rig.yaml beside the frames)"
+)
 
 
 def model_channels(model: Any) -> int:
@@ -49,7 +63,7 @@ def model_channels(model: Any) -> int:
     raise ConfigError("cannot tell the model's input channels")
 
 
-def _load_model(model: Any) -> tuple[Any, str]:
+def _load_model(model: Any, trust_checkpoint: bool = False) -> tuple[Any, str]:
     if isinstance(model, str | Path):
         from pickpoint.models import PickpointYOLO
 
@@ -58,7 +72,8 @@ def _load_model(model: Any) -> tuple[Any, str]:
             from pickpoint.pipeline.weights import default_weights
 
             text = str(default_weights())
-        return PickpointYOLO(text), Path(text).stem if text.endswith(".pt") else text
+        yolo = PickpointYOLO(text, trust_checkpoint=trust_checkpoint)
+        return yolo, Path(text).stem if text.endswith(".pt") else text
     name = getattr(model, "model_name", None) or type(model).__name__
     return model, Path(str(name)).stem
 
@@ -97,9 +112,15 @@ class HarvestPerception:
         model: an Ultralytics ``YOLO`` pose model, a checkpoint path, a packaged model name, or
             ``"default"`` for the shipped synthetic-data StarBL-YOLO.
         rig: camera rig used when a frame carries none; its colour size must match the frames.
+            Without any rig there is no 3D: the first such frame issues one
+            :class:`NoRigWarning` per instance.
         T_base_camera: (4, 4) pose of the camera optical frame in the robot base frame (metres);
-            identity (base = camera) when omitted.
+            identity (base = camera) when omitted. Checked as a rigid motion in metres
+            (:func:`pickpoint.rgbd.transforms.check_rigid_transform`): a scaled, mirrored,
+            non-finite or millimetre transform raises :class:`CalibrationError`.
         config: :class:`PerceptionConfig`.
+        trust_checkpoint: load a checkpoint path with full trust (code in it runs); the default
+            restricted loading refuses such files (docs/trust.md).
 
     Example:
         >>> perceive = HarvestPerception("default", rig)  # doctest: +SKIP
@@ -113,9 +134,10 @@ class HarvestPerception:
         rig: CameraRig | None = None,
         T_base_camera: np.ndarray | None = None,
         config: PerceptionConfig | None = None,
+        trust_checkpoint: bool = False,
     ) -> None:
         self.config = config or PerceptionConfig()
-        self.model, self.model_name = _load_model(model)
+        self.model, self.model_name = _load_model(model, trust_checkpoint)
         self.channels = model_channels(self.model)
         if self.channels not in (3, 4):
             raise ConfigError(
@@ -133,12 +155,14 @@ class HarvestPerception:
         )
         self.imgsz = self.config.imgsz or _train_imgsz(self.model)
         self.rig = rig
-        T = np.eye(4) if T_base_camera is None else np.asarray(T_base_camera, dtype=np.float64)
-        if T.shape != (4, 4) or not np.allclose(T[3], [0, 0, 0, 1]):
-            raise CalibrationError(
-                f"T_base_camera must be a 4x4 homogeneous transform, got {T.shape}"
-            )
-        self.T_base_camera = T
+        # A scaled, mirrored, non-finite or millimetre hand-eye result would silently move
+        # every target in the base frame: refuse it (docs/trust.md).
+        self.T_base_camera = (
+            np.eye(4)
+            if T_base_camera is None
+            else check_rigid_transform(T_base_camera, "T_base_camera")
+        )
+        self._warned_no_rig = False
 
     # ---- stage 1 ----------------------------------------------------------------------------
     def _frame_rig(self, frame: RGBDFrame) -> CameraRig | None:
@@ -220,6 +244,9 @@ class HarvestPerception:
     ) -> HarvestResult:
         """Ultralytics ``Results`` (+ registered depth, rig) -> :class:`HarvestResult`."""
         t0 = time.perf_counter()
+        if rig is None and depth_mm is not None and not self._warned_no_rig:
+            self._warned_no_rig = True
+            warnings.warn(f"HarvestPerception: {NO_RIG_MESSAGE}", NoRigWarning, stacklevel=3)
         cfg = self.config
         boxes = pred.boxes
         n = 0 if boxes is None else len(boxes)

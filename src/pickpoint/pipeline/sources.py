@@ -33,18 +33,40 @@ class FrameSpec:
     depth: Path | None = None
 
 
-def _find_depth(stem_path: Path) -> Path | None:
-    for ext in _DEPTH:
-        cand = stem_path.with_name(stem_path.name + ext)
-        if cand.is_file():
-            return cand
-    return None
+def _by_stem(files: list[Path], what: str, strip: str = "") -> dict[str, Path]:
+    """``{stem: file}``; two files of one stem (``f0_color.png`` and ``f0_color.jpg``) would
+    write the same result JSON and pair with one depth, so they are an error naming both."""
+    out: dict[str, Path] = {}
+    for p in sorted(files):
+        stem = p.stem[: len(p.stem) - len(strip)] if strip else p.stem
+        if stem in out:
+            raise FileFormatError(
+                f"two {what} files for frame {stem!r}: {out[stem]} and {p}; keep one (each frame "
+                "needs a unique stem)"
+            )
+        out[stem] = p
+    return out
+
+
+def _files(folder: Path, exts: tuple[str, ...], suffix: str = "") -> list[Path]:
+    return [
+        p
+        for p in folder.iterdir()
+        if p.is_file() and p.suffix.lower() in exts and p.stem.endswith(suffix)
+    ]
 
 
 def discover(
     source: str | Path, depth: str | Path | None = None
 ) -> tuple[list[FrameSpec], Path | None]:
-    """Frames of ``source`` in sorted order, and a rig file found beside them (or None)."""
+    """Frames of ``source`` in sorted order, and a rig file found beside them (or None).
+
+    Raises:
+        FileFormatError: ``source`` missing, no frames found, ``--depth`` with a folder, or
+            two files of the same frame stem (``f0_color.png`` + ``f0_color.jpg``,
+            ``color/f0.png`` + ``color/f0.jpg``, ``f0_depth.png`` + ``f0_depth.npy``), naming
+            both.
+    """
     src = Path(source)
     if not src.exists():
         raise FileFormatError(f"{src}: source not found")
@@ -56,20 +78,21 @@ def discover(
         raise FileFormatError("--depth goes with a single colour image, not a folder")
     if (src / "raw").is_dir():
         src = src / "raw"
+    if not src.is_dir():
+        raise FileFormatError(f"{src}: source is neither a file nor a folder")
     rig = src / "rig.yaml" if (src / "rig.yaml").is_file() else None
     specs: list[FrameSpec] = []
-    pairs = sorted(
-        p for p in src.iterdir() if p.stem.endswith("_color") and p.suffix.lower() in _IMG
-    )
-    for p in pairs:
-        stem = p.stem[: -len("_color")]
-        specs.append(FrameSpec(stem, p, _find_depth(p.with_name(stem + "_depth"))))
-    if not specs and (src / "color").is_dir() and (src / "depth").is_dir():
-        for p in sorted((src / "color").iterdir()):
-            if p.suffix.lower() in _IMG:
-                specs.append(FrameSpec(p.stem, p, _find_depth(src / "depth" / p.stem)))
+    colors = _by_stem(_files(src, _IMG, "_color"), "colour", "_color")
+    if colors:
+        depths = _by_stem(_files(src, _DEPTH, "_depth"), "depth", "_depth")
+        specs = [FrameSpec(stem, p, depths.get(stem)) for stem, p in colors.items()]
+    elif (src / "color").is_dir() and (src / "depth").is_dir():
+        colors = _by_stem(_files(src / "color", _IMG), "colour")
+        depths = _by_stem(_files(src / "depth", _DEPTH), "depth")
+        specs = [FrameSpec(stem, p, depths.get(stem)) for stem, p in colors.items()]
     if not specs:
-        specs = [FrameSpec(p.stem, p) for p in sorted(src.iterdir()) if p.suffix.lower() == ".png"]
+        pngs = _by_stem(_files(src, (".png",)), "PNG")
+        specs = [FrameSpec(stem, p) for stem, p in pngs.items()]
     if not specs:
         raise FileFormatError(
             f"{src}: no frames found (expected <stem>_color/<stem>_depth pairs, color/ + depth/ "
