@@ -94,3 +94,37 @@ def test_without_data_yaml_needs_kpt_shape(tmp_path: Path) -> None:
     assert main(["check-labels", str(root), "--kpt-shape", "1,3", "--names", "a,b"]) == 0
     with pytest.raises(FileFormatError, match="no such dataset"):
         check_dataset(tmp_path / "nope")
+
+
+@pytest.mark.parametrize("bad", ["abc", "1,x", "0,3", "1,3,5", "1,4", ""])
+def test_kpt_shape_argument_gives_one_line_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], bad: str
+) -> None:
+    root = _dataset(tmp_path, {"train/a.txt": GOOD}, ["train/a.png"])
+    (root / "data.yaml").unlink()
+    rc = main(["check-labels", str(root), "--kpt-shape", bad, "--names", "a,b"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "\n" not in err and "Traceback" not in err
+    assert f"--kpt-shape {bad!r}" in err and "K" in err
+    with pytest.raises(ConfigError, match="kpt_shape"):
+        check_dataset(root, kpt_shape=(0, 3), names=["a", "b"])
+    assert main(["check-labels", str(root), "--kpt-shape", "1,3", "--names", "a,,b"]) == 2
+
+
+def test_incomplete_dataset_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pickpoint.files import INCOMPLETE_MARKER
+
+    root = _dataset(tmp_path, {"train/a.txt": GOOD}, ["train/a.png"])
+    (root / INCOMPLETE_MARKER).write_text("")
+    with pytest.raises(FileFormatError, match="incomplete"):
+        check_dataset(root)
+    with pytest.raises(FileFormatError, match="incomplete"):
+        check_dataset(root / "data.yaml")
+    assert main(["check-labels", str(root)]) == 2
+    assert "incomplete" in capsys.readouterr().err
+
+
+def test_two_images_with_one_stem_are_a_defect(tmp_path: Path) -> None:
+    root = _dataset(tmp_path, {"train/f0.txt": GOOD}, ["train/f0.png", "train/f0.jpg"])
+    found = [str(d) for d in check_dataset(root)]
+    assert len(found) == 1 and "images/train/f0.png: same stem as f0.jpg" in found[0]

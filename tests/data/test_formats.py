@@ -244,7 +244,7 @@ def test_voc_hand_written_sample_and_round_trip() -> None:
 
 
 def test_voc_errors() -> None:
-    with pytest.raises(FileFormatError, match=r"v.xml: object\[0\] name 'apple'"):
+    with pytest.raises(FileFormatError, match=r"v.xml: object\[0\]: <name> 'apple'"):
         voc.from_voc_xml(VOC_XML.replace(">pickable<", ">apple<"), NAMES, where="v.xml")
     with pytest.raises(FileFormatError, match="not valid XML"):
         voc.from_voc_xml("<annotation>", NAMES)

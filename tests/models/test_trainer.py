@@ -82,11 +82,11 @@ def test_train_uses_the_paper_recipe_and_cli_overrides_win(monkeypatch, pose_dat
     assert seen["lr0"] == 0.02
     for key in ("optimizer", "momentum", "weight_decay", "batch", "pretrained", "patience"):
         assert seen[key] == RECIPE_SEED000[key]
-    pm.create("yolo-tmppd").train(data=str(pose_data))
+    pm.create("yolo-tmppd", channels=4).train(data=str(pose_data))
     assert seen["weight_decay"] == RECIPE_SEED001["weight_decay"] == 0.005
     assert seen["lr0"] == 0.01 and seen["epochs"] == 300 and seen["imgsz"] == 640
     seen.clear()
-    pm.create("yolo-tmppd").train(data=str(pose_data), recipe=False)
+    pm.create("yolo-tmppd", channels=4).train(data=str(pose_data), recipe=False)
     assert "weight_decay" not in seen
 
 

@@ -188,6 +188,6 @@ def test_cli_val_and_predict_on_a_trained_checkpoint(trained, tmp_path, capsys):
 def test_rgb_model_on_rgbd_data_is_refused(pose_data, tmp_path, tiny_train):
     from pickpoint.errors import ShapeError
 
-    with pytest.raises(ShapeError, match="expects 3-channel input"):
+    with pytest.raises(ShapeError, match="takes 3-channel input but the data declares channels: 4"):
         model = pm.create("yolov8n-pose-rgb")
         model.train(data=str(pose_data), project=str(tmp_path), **tiny_train)

@@ -9,7 +9,11 @@ Checks (each reported as ``path:line: message``, like a compiler):
 * keypoint coordinates outside [0, 1], visibility not in {0, 1, 2}, labelled keypoints
   (v > 0) outside their box;
 * duplicate boxes (same class, IoU >= 0.98) within one file;
-* label files without an image and images without a label file.
+* label files without an image, images without a label file, and two images with the same
+  stem (``f0.png`` and ``f0.jpg`` would share one label file).
+
+A folder that still carries :data:`pickpoint.files.INCOMPLETE_MARKER` (an interrupted
+``pickpoint synth`` or ``pickpoint convert``) is refused with a :class:`FileFormatError`.
 """
 
 from __future__ import annotations
@@ -129,6 +133,28 @@ def check_label_file(
     return out
 
 
+def parse_kpt_shape(text: str, what: str = "--kpt-shape") -> tuple[int, int]:
+    """``"1,3"`` -> ``(1, 3)``; anything else (``abc``, ``1,x``, ``0,3``, ``1,3,5``) raises a
+    one-line :class:`ConfigError`."""
+    from pickpoint.data.formats.yolo_pose import kpt_shape_of
+
+    try:
+        vals = tuple(int(p) for p in str(text).split(","))
+    except ValueError:
+        raise ConfigError(
+            f"{what} {text!r}: expected K,D (keypoints, values per keypoint), e.g. 1,3"
+        ) from None
+    return kpt_shape_of(vals, f"{what} {text!r}")
+
+
+def parse_names(text: str, what: str = "--names") -> list[str]:
+    """``"a,b"`` -> ``["a", "b"]``; empty or repeated names raise :class:`ConfigError`."""
+    names = [n.strip() for n in str(text).split(",")]
+    if not all(names) or len(set(names)) != len(names):
+        raise ConfigError(f"{what} {text!r}: expected distinct comma-separated names, e.g. a,b")
+    return names
+
+
 def _labels_dir(images_dir: Path) -> Path:
     parts = list(images_dir.parts)
     for i in range(len(parts) - 1, -1, -1):
@@ -146,11 +172,14 @@ def check_dataset(
     Without a ``data.yaml``, ``kpt_shape`` and ``names`` must be given and every sub-folder of
     ``root/images`` is checked against ``root/labels``.
     """
-    from pickpoint.data.formats.yolo_pose import read_data_yaml
+    from pickpoint.data.formats.yolo_pose import kpt_shape_of, read_data_yaml
+    from pickpoint.files import check_complete
 
     root = Path(root)
     yaml_path = root if root.suffix in (".yaml", ".yml") else root / "data.yaml"
     base = yaml_path.parent
+    if base.is_dir():
+        check_complete(base)  # an interrupted synth / convert output is refused, not checked
     split_dirs: list[Path] = []
     if yaml_path.is_file():
         data = read_data_yaml(yaml_path)
@@ -177,6 +206,9 @@ def check_dataset(
         raise FileFormatError(f"{root}: no such dataset folder or data.yaml")
     if kpt_shape is None:
         raise ConfigError(f"{yaml_path}: field 'kpt_shape' missing (not a pose dataset?)")
+    kpt_shape = kpt_shape_of(tuple(kpt_shape))
+    if not names:
+        raise ConfigError(f"{yaml_path}: no class names")
     defects: list[Defect] = []
     for img_dir in dict.fromkeys(split_dirs):
         lab_dir = _labels_dir(img_dir)
@@ -185,7 +217,21 @@ def check_dataset(
                 Defect(str(img_dir), 0, "image folder listed in data.yaml does not exist")
             )
             continue
-        images = {p.stem: p for p in sorted(img_dir.iterdir()) if p.suffix.lower() in IMAGE_EXTS}
+        images: dict[str, Path] = {}
+        for p in sorted(img_dir.iterdir()):
+            if p.suffix.lower() not in IMAGE_EXTS:
+                continue
+            if p.stem in images:
+                defects.append(
+                    Defect(
+                        str(p),
+                        0,
+                        f"same stem as {images[p.stem].name}: both would use the label file "
+                        f"{lab_dir / (p.stem + '.txt')}",
+                    )
+                )
+                continue
+            images[p.stem] = p
         labels = {p.stem: p for p in sorted(lab_dir.glob("*.txt"))} if lab_dir.is_dir() else {}
         for stem, p in images.items():
             if stem not in labels:

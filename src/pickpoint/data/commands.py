@@ -1,4 +1,4 @@
-"""Sub-commands of the data room: ``pickpoint synth`` and ``pickpoint check-labels``.
+"""Sub-commands of the data room: ``pickpoint synth``, ``check-labels`` and ``convert``.
 
 Registration is cheap; the heavy imports happen inside the handlers.
 """
@@ -22,23 +22,20 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def _synth(args: argparse.Namespace) -> int:
-    import yaml
-
     from pickpoint.data.split import parse_ratios
     from pickpoint.data.synth import SynthParams
     from pickpoint.data.writer import write_dataset
-    from pickpoint.errors import ConfigError, FileFormatError
+    from pickpoint.files import read_yaml
 
     base: dict = {}
     if args.params:
-        try:
-            base = yaml.safe_load(open(args.params, encoding="utf-8")) or {}
-        except OSError as exc:
-            raise FileFormatError(f"{args.params}: cannot read ({exc})") from None
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{args.params}: not valid YAML ({exc})") from None
-    w, h = args.size
-    params = SynthParams.from_dict({**base, "width": w, "height": h})
+        base = read_yaml(args.params, "--params file")
+        base = {} if base is None else base
+    # --size wins over the file's width/height; without either, SynthParams' defaults
+    size = {"width": args.size[0], "height": args.size[1]} if args.size else {}
+    if isinstance(base, dict):
+        base = {**base, **size}
+    params = SynthParams.from_dict(base, where=args.params or None)
     stats = write_dataset(
         args.out,
         args.n,
@@ -65,10 +62,10 @@ def _synth(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from pickpoint.data.check import check_dataset
+    from pickpoint.data.check import check_dataset, parse_kpt_shape, parse_names
 
-    kpt = tuple(int(v) for v in args.kpt_shape.split(",")) if args.kpt_shape else None
-    names = args.names.split(",") if args.names else None
+    kpt = parse_kpt_shape(args.kpt_shape) if args.kpt_shape is not None else None
+    names = parse_names(args.names) if args.names is not None else None
     defects = check_dataset(args.dataset, kpt_shape=kpt, names=names)
     for d in defects:
         print(d)
@@ -76,6 +73,50 @@ def _check(args: argparse.Namespace) -> int:
         print(f"check-labels: {len(defects)} defect(s) in {args.dataset}", file=sys.stderr)
         return 1
     print(f"check-labels: {args.dataset}: no defects")
+    return 0
+
+
+def _convert(args: argparse.Namespace) -> int:
+    from pickpoint.data.check import parse_names
+    from pickpoint.data.convert import convert
+    from pickpoint.errors import ConfigError
+
+    flip = None
+    if args.flip_idx is not None:
+        try:
+            flip = [int(v) for v in args.flip_idx.split(",")]
+        except ValueError:
+            raise ConfigError(
+                f"--flip-idx {args.flip_idx!r}: expected integers, e.g. 0,2,1"
+            ) from None
+    report = convert(
+        args.source,
+        args.out,
+        args.src_format,
+        args.dst_format,
+        names=parse_names(args.names) if args.names is not None else None,
+        kpt_names=parse_names(args.kpt_names, "--kpt-names")
+        if args.kpt_names is not None
+        else None,
+        images=args.images,
+        split=args.split,
+        seed=args.seed,
+        clip=args.clip,
+        overwrite=args.overwrite,
+        flip_idx=flip,
+        channels=args.channels,
+    )
+    for line in report.lines():
+        print(line)
+    for d in report.defects:
+        print(d)
+    if report.defects:
+        print(
+            f"convert: check-labels: {len(report.defects)} defect(s) in {args.out}", file=sys.stderr
+        )
+        return 1
+    if args.dst_format == "yolo":
+        print(f"convert: check-labels: {args.out}: no defects")
     return 0
 
 
@@ -89,7 +130,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--n", type=int, default=500, help="number of frames (default 500)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--size", type=_size, default=(640, 480), help="WIDTHxHEIGHT (default 640x480)")
+    p.add_argument(
+        "--size",
+        type=_size,
+        default=None,
+        help="WIDTHxHEIGHT (default: the --params file's width/height, else 640x480)",
+    )
     p.add_argument("--split", default="8:1:1", help="train:val:test ratios (default 8:1:1)")
     p.add_argument(
         "--augment",
@@ -127,3 +173,53 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     c.add_argument("--kpt-shape", help="K,D when there is no data.yaml (e.g. 1,3)")
     c.add_argument("--names", help="comma-separated class names when there is no data.yaml")
     c.set_defaults(func=_check)
+
+    v = subparsers.add_parser(
+        "convert",
+        help="convert LabelMe / COCO keypoints / VOC labels to a YOLO-pose dataset and back",
+        description="Reads and validates every label (non-finite or out-of-image geometry is "
+        "refused unless --clip), copies the images, writes the target format and runs "
+        "check-labels on a YOLO result (exit 1 when it finds defects). See docs/data.md.",
+    )
+    v.add_argument("source", help="LabelMe/VOC folder, COCO JSON file, or YOLO dataset folder")
+    v.add_argument(
+        "--from",
+        dest="src_format",
+        required=True,
+        choices=("labelme", "coco", "voc", "yolo"),
+        help="source format",
+    )
+    v.add_argument(
+        "--to",
+        dest="dst_format",
+        required=True,
+        choices=("yolo", "coco", "labelme", "voc"),
+        help="target format",
+    )
+    v.add_argument("--out", required=True, help="output folder (new or empty, or --overwrite)")
+    v.add_argument("--names", help="comma-separated class names (LabelMe, VOC: required)")
+    v.add_argument("--kpt-names", help="comma-separated keypoint names (LabelMe: required)")
+    v.add_argument("--images", help="image folder (default: beside the labels)")
+    v.add_argument("--split", help="redistribute over train:val:test, e.g. 8:1:1")
+    v.add_argument("--seed", type=int, default=0, help="seed of --split (default 0)")
+    v.add_argument(
+        "--clip",
+        action="store_true",
+        help="clip out-of-image boxes/keypoints to the image (counted) instead of refusing them",
+    )
+    v.add_argument(
+        "--flip-idx",
+        help="keypoint permutation under a horizontal flip (YOLO output; default identity), "
+        "e.g. 0,2,1",
+    )
+    v.add_argument(
+        "--channels",
+        type=int,
+        choices=(3, 4),
+        default=3,
+        help="data.yaml channels of a YOLO result: 3 colour (default), 4 for RGB-D PNGs",
+    )
+    v.add_argument(
+        "--overwrite", action="store_true", help="replace an earlier convert/synth output in --out"
+    )
+    v.set_defaults(func=_convert)

@@ -52,8 +52,8 @@ _LEAF_ALBEDO = (0.06, 0.17, 0.025)
 
 def _range(name: str, value: Any, lo: float = -np.inf, hi: float = np.inf) -> tuple[float, float]:
     try:
-        a, b = (float(v) for v in value)
-    except (TypeError, ValueError):
+        a, b = (_num(name, v) for v in value)
+    except (TypeError, ValueError, ConfigError):
         raise ConfigError(
             f"SynthParams.{name}: expected a pair (low, high), got {value!r}"
         ) from None
@@ -64,8 +64,15 @@ def _range(name: str, value: Any, lo: float = -np.inf, hi: float = np.inf) -> tu
     return a, b
 
 
+def _num(name: str, value: Any) -> float:
+    """A real number (not bool, not a string) -> float; else :class:`ConfigError`."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ConfigError(f"SynthParams.{name}: expected a number, got {value!r}")
+    return float(value)
+
+
 def _prob(name: str, value: Any) -> float:
-    v = float(value)
+    v = _num(name, value)
     if not 0.0 <= v <= 1.0:
         raise ConfigError(f"SynthParams.{name}: expected a probability in [0, 1], got {value!r}")
     return v
@@ -126,7 +133,7 @@ class SynthParams:
             v = getattr(self, name)
             if not isinstance(v, int | np.integer) or not 16 <= int(v) <= 8192:
                 raise ConfigError(f"SynthParams.{name}: expected an int in [16, 8192], got {v!r}")
-        if not 0.2 <= float(self.focal_px_per_width) <= 5.0:
+        if not 0.2 <= _num("focal_px_per_width", self.focal_px_per_width) <= 5.0:
             raise ConfigError(
                 "SynthParams.focal_px_per_width: expected 0.2..5.0, "
                 f"got {self.focal_px_per_width!r}"
@@ -182,14 +189,13 @@ class SynthParams:
             "hole_dark_luma",
             "hole_specular",
         ):
-            v = float(getattr(self, name))
+            v = _num(name, getattr(self, name))
             if not (np.isfinite(v) and v >= 0):
                 raise ConfigError(f"SynthParams.{name}: expected a finite value >= 0, got {v!r}")
             object.__setattr__(self, name, v)
-        if int(self.min_visible_px) < 1:
-            raise ConfigError(
-                f"SynthParams.min_visible_px: expected >= 1, got {self.min_visible_px}"
-            )
+        mvp = self.min_visible_px
+        if isinstance(mvp, bool) or not isinstance(mvp, int | np.integer) or mvp < 1:
+            raise ConfigError(f"SynthParams.min_visible_px: expected an int >= 1, got {mvp!r}")
 
     @property
     def size(self) -> tuple[int, int]:
@@ -217,15 +223,30 @@ class SynthParams:
         }
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> SynthParams:
-        """Inverse of :meth:`to_dict`; unknown keys raise :class:`ConfigError`."""
+    def from_dict(cls, data: Any, where: str | None = None) -> SynthParams:
+        """Inverse of :meth:`to_dict`, validated; ``where`` (e.g. the YAML file) prefixes errors.
+
+        ``data`` must be a mapping of field names; unknown fields, wrong types (``width: abc``,
+        a scalar where a ``[low, high]`` pair is expected) and out-of-range values raise a
+        one-line :class:`ConfigError` naming the field.
+        """
+        pre = f"{where}: " if where else ""
         if not isinstance(data, dict):
-            raise ConfigError(f"SynthParams: expected a mapping, got {type(data).__name__}")
+            raise ConfigError(
+                f"{pre}SynthParams: expected a mapping of field: value, got {type(data).__name__}"
+            )
         known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
+        unknown = sorted(repr(k) for k in data if k not in known)
         if unknown:
-            raise ConfigError(f"SynthParams: unknown field(s) {unknown}; known: {sorted(known)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+            raise ConfigError(
+                f"{pre}SynthParams: unknown field(s) {', '.join(unknown)}; known: {sorted(known)}"
+            )
+        try:
+            return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+        except ConfigError as exc:
+            raise ConfigError(f"{pre}{exc}") from None
+        except (TypeError, ValueError, OverflowError) as exc:  # defensive: every field is typed
+            raise ConfigError(f"{pre}SynthParams: invalid value ({exc})") from None
 
     def replace(self, **changes: Any) -> SynthParams:
         """Copy with some fields changed (validated again)."""
