@@ -94,6 +94,25 @@ def main() -> None:
         rows = list(csv.DictReader(open(run / "results.csv")))
         last = {k.strip(): v for k, v in rows[-1].items()} if rows else {}
     cpu = machine_description()
+    training = f"""Machine: {cpu}, CPU only (no GPU was available to this project). Ultralytics training
+arguments (from the run's `args.yaml`):
+
+<details><summary>args.yaml</summary>
+
+```yaml
+{train_args.strip()}
+```
+</details>
+
+Last epoch (Ultralytics' own validation on the 70 val frames): box mAP50
+{last.get("metrics/mAP50(B)", "n/a")}, pose mAP50 {last.get("metrics/mAP50(P)", "n/a")}."""
+    old_card = Path(args.out).read_text() if Path(args.out).is_file() else ""
+    if not (run / "args.yaml").is_file() and "<details><summary>args.yaml" in old_card:
+        # The training run is not on this machine: keep the card's record of it (machine,
+        # arguments, last epoch) and regenerate only the evaluation below.
+        start = old_card.index("Machine: ")
+        end = old_card.index("## Held-out results")
+        training = old_card[start:end].strip()
     bar_ok = (score.pickable_precision >= 0.9 and score.pickable_recall >= 0.9
               and score.median_mm <= 10)  # fmt: skip
     card = f"""# Model card: `starbl-yolo-synth` (the shipped default)
@@ -115,18 +134,7 @@ demonstration model: it has never seen a real greenhouse. Train on your own data
 ```
 {(ROOT / "docs" / "default-model-command.txt").read_text().strip() if (ROOT / "docs" / "default-model-command.txt").is_file() else "make default-model"}
 ```
-Machine: {cpu}, CPU only (no GPU was available to this project). Ultralytics training
-arguments (from the run's `args.yaml`):
-
-<details><summary>args.yaml</summary>
-
-```yaml
-{train_args.strip()}
-```
-</details>
-
-Last epoch (Ultralytics' own validation on the 70 val frames): box mAP50
-{last.get("metrics/mAP50(B)", "n/a")}, pose mAP50 {last.get("metrics/mAP50(P)", "n/a")}.
+{training}
 
 ## Held-out results (seed {args.heldout_seed}, {args.frames} frames, {n_gt} pickable bunches)
 
