@@ -80,43 +80,39 @@ class L1KeypointLoss(nn.Module):
         kpt_mask: torch.Tensor,
         area: torch.Tensor,
     ) -> torch.Tensor:
-        scale = area.clamp_min(self.eps).sqrt()  # (M, 1)
-        err = (pred_kpts[..., :2] - gt_kpts[..., :2]).abs().sum(-1) / scale  # (M, K): |dx| + |dy|
+        weight = self._weight(pred_kpts, area)  # (M, 1)
+        err = (pred_kpts[..., :2] - gt_kpts[..., :2]).abs().sum(-1) * weight  # (M, K) |dx| + |dy|
         mask = kpt_mask.to(err.dtype)
         return (err * mask).sum() / (2 * mask.sum()).clamp_min(1.0)
 
+    def _weight(self, pred_kpts: torch.Tensor, area: torch.Tensor) -> torch.Tensor:
+        """(M, 1) factor applied to each object's errors: ``1 / sqrt(area)``."""
+        return 1.0 / area.clamp_min(self.eps).sqrt()
 
-class L1PixelKeypointLoss(nn.Module):
+
+class L1PixelKeypointLoss(L1KeypointLoss):
     """Seed 000 §2.2.4 Eq. 3 literally: ``MAE = sum_i |y_i - y_i^p| / n`` in pixels.
 
     The mean over the x and y coordinates of visible keypoints, in pixels of the network input.
     Ultralytics hands the keypoints over in each anchor's feature-grid units, so the errors are
     multiplied by that anchor's stride (``self.stride``, (M,), set by
-    :meth:`PickpointPoseLoss.calculate_keypoints_loss` before each call). Unlike
-    :class:`L1KeypointLoss` the value grows with the error in pixels (tens early in training),
-    so with Ultralytics' pose gain it dominates the other terms: that is the paper's loss as
-    written, kept for the comparison (docs/decisions.md).
+    :meth:`PickpointPoseLoss.calculate_keypoints_loss` before each call). For the same errors
+    it is :class:`L1KeypointLoss` times the box's ``sqrt(area)`` in pixels (about 120 for a
+    100 x 150 px bunch), so at Ultralytics' pose gain it weighs far more against the box and
+    class terms: that is the paper's loss as written, kept for the comparison
+    (docs/decisions.md).
 
     Args (forward): as :class:`L1KeypointLoss`; ``area`` is unused.
     """
 
     def __init__(self) -> None:
         super().__init__()
-        self.sigmas = None
         self.stride: torch.Tensor | None = None
 
-    def forward(
-        self,
-        pred_kpts: torch.Tensor,
-        gt_kpts: torch.Tensor,
-        kpt_mask: torch.Tensor,
-        area: torch.Tensor,
-    ) -> torch.Tensor:
+    def _weight(self, pred_kpts: torch.Tensor, area: torch.Tensor) -> torch.Tensor:
+        """(M, 1) pixels per grid unit of each object's anchor (1 when not set)."""
         stride = self.stride if self.stride is not None else torch.ones(len(pred_kpts))
-        stride = stride.to(pred_kpts.dtype).reshape(-1, 1)  # (M, 1) pixels per grid unit
-        err = (pred_kpts[..., :2] - gt_kpts[..., :2]).abs().sum(-1) * stride  # (M, K), px
-        mask = kpt_mask.to(err.dtype)
-        return (err * mask).sum() / (2 * mask.sum()).clamp_min(1.0)
+        return stride.to(pred_kpts.dtype).reshape(-1, 1)
 
 
 def mpdiou(
