@@ -13,6 +13,7 @@ import yaml
 from pickpoint.cli import main
 from pickpoint.data.check import check_dataset
 from pickpoint.data.formats import coco, labelme, yolo_pose
+from pickpoint.errors import FileFormatError
 from pickpoint.rgbd import Intrinsics, encode_depth, project, read_depth, read_rgbd_png
 
 ARGS = ["--n", "4", "--seed", "0", "--size", "320x240", "--quiet"]
@@ -218,3 +219,81 @@ def test_scene_beyond_sensor_range_still_writes(tmp_path: Path) -> None:
     png = next((out / "images").rglob("*.png"))
     assert not read_rgbd_png(png)[..., 3].any()
     assert next((out / "labels").rglob("*.txt")).read_text() == ""  # nothing in working range
+
+
+# ---- input encodings (--encoding) ---------------------------------------------------------------
+
+
+def test_default_dataset_records_bgrd(dataset: Path) -> None:
+    from pickpoint.rgbd import rgbd_png_marker
+
+    data = yaml.safe_load((dataset / "data.yaml").read_text())
+    assert (data["encoding"], data["channels"]) == ("bgrd", 4)
+    for png in sorted((dataset / "images").rglob("*.png")):
+        assert rgbd_png_marker(png)["encoding"] == "bgrd"
+
+
+def _raw_frame(out: Path, stem: str):
+    """The frame of image ``stem`` rebuilt from raw/ (colour, depth and the rig)."""
+    from pickpoint.rgbd import CameraRig, RGBDFrame, read_color
+
+    rig = CameraRig.load(out / "raw" / "rig.yaml")
+    color = read_color(out / "raw" / f"{stem}_color.png")
+    return RGBDFrame(color, read_depth(out / "raw" / f"{stem}_depth.png"), rig, stem)
+
+
+@pytest.mark.parametrize("name", ["ctd", "rgb"])
+def test_synth_encoding_writes_that_encoding(tmp_path: Path, dataset: Path, name: str) -> None:
+    """``synth --encoding ctd`` records ``encoding: ctd`` and writes marked PNGs that
+    ``read_encoded_image`` reads back as exactly ``encode(frame)`` of the raw frame."""
+    from pickpoint.rgbd.encodings import get_encoding, image_encoding, read_encoded_image
+
+    out = tmp_path / name
+    assert main(["synth", "--out", str(out), *ARGS, "--encoding", name]) == 0
+    enc = get_encoding(name)
+    data = yaml.safe_load((out / "data.yaml").read_text())
+    assert (data["encoding"], data["channels"]) == (name, enc.channels)
+    pngs = sorted((out / "images").rglob("*.png"))
+    assert len(pngs) == 4
+    for png in pngs:
+        x = read_encoded_image(png, name)
+        assert x.shape == (240, 320, enc.channels)
+        np.testing.assert_array_equal(x, enc.encode(_raw_frame(out, png.stem), 300.0, 1000.0))
+        assert image_encoding(png) == (name if enc.channels == 4 else None)
+    # the raw ground truth and the labels do not depend on the encoding
+    ref = _hash_tree(dataset)
+    same = {k: v for k, v in _hash_tree(out).items() if not k.startswith(("images", "data.yaml"))}
+    assert same == {k: ref[k] for k in same} and len(same) > 10
+    assert check_dataset(out) == []
+    if name == "ctd":
+        ctd_png = pngs[0]
+        with pytest.raises(FileFormatError, match="marked as encoding 'ctd' but 'bgrd'"):
+            read_rgbd_png(ctd_png)
+
+
+def test_unknown_encoding_is_refused_before_writing(tmp_path: Path, capsys) -> None:  # noqa: ANN001
+    from pickpoint.data.writer import write_dataset
+    from pickpoint.errors import ConfigError
+
+    with pytest.raises(SystemExit):
+        main(["synth", "--out", str(tmp_path / "x"), "--n", "1", "--encoding", "lab"])
+    assert "invalid choice: 'lab'" in capsys.readouterr().err
+    with pytest.raises(
+        ConfigError,
+        match="--encoding: unknown input encoding 'lab'; known encodings: rgb, bgrd, ctd",
+    ):
+        write_dataset(tmp_path / "y", 1, encoding="lab", progress=False)
+    assert not (tmp_path / "y").exists()
+
+
+def test_scene_beyond_sensor_range_in_ctd(tmp_path: Path) -> None:
+    from pickpoint.rgbd.encodings import read_encoded_image
+
+    p = tmp_path / "far.yaml"
+    p.write_text("row_distance_m: [3.0, 3.2]\nworking_distance_m: [0.3, 1.0]\n")
+    out = tmp_path / "far"
+    assert main(["synth", "--out", str(out), "--n", "1", "--size", "96x72", "--params", str(p),
+                 "--quiet", "--encoding", "ctd"]) == 0  # fmt: skip
+    png = next((out / "images").rglob("*.png"))
+    x = read_encoded_image(png, "ctd")
+    assert not x[..., 3].any() and x[..., 0].any()

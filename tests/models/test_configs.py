@@ -84,8 +84,16 @@ def test_rgb_and_rgbd_variants_differ_only_in_input():
     for suffix in ("", "-s", "-c", "-sc"):
         a = yaml.safe_load(pm.cfg_path(f"yolov8n-pose{suffix}-rgb").read_text())
         b = yaml.safe_load(pm.cfg_path(f"yolov8n-pose{suffix}-rgbd").read_text())
-        assert (a.pop("channels"), a.pop("input_order")) == (3, "BGR")
-        assert (b.pop("channels"), b.pop("input_order")) == (4, "BGRD")
+        assert (a.pop("channels"), a.pop("input_order"), a.pop("input_encoding")) == (
+            3,
+            "BGR",
+            "rgb",
+        )
+        assert (b.pop("channels"), b.pop("input_order"), b.pop("input_encoding")) == (
+            4,
+            "BGRD",
+            "bgrd",
+        )
         assert a == b
     full = yaml.safe_load(pm.cfg_path("starbl-yolo").read_text())
     sc = yaml.safe_load(pm.cfg_path("yolov8n-pose-sc-rgbd").read_text())

@@ -116,3 +116,107 @@ def test_cli_train_on_three_channel_images_is_one_line(ds, capsys):
     assert main(["train", "--model", "starbl-yolo", "--data", str(ds), "--epochs", "1"]) == 2
     err = capsys.readouterr().err
     assert "3 channel(s)" in err and err.count("\n") == 1
+
+
+# ---- input encodings: a model is not trained on a dataset of another encoding -------------------
+
+
+@pytest.fixture(scope="module")
+def synth_ds(tmp_path_factory) -> dict[str, Path]:
+    """Tiny ``pickpoint synth`` datasets in the bgrd and ctd encodings (data.yaml paths)."""
+    from pickpoint.data.synth import SynthParams
+    from pickpoint.data.writer import write_dataset
+
+    root = tmp_path_factory.mktemp("enc")
+    out = {}
+    for name in ("bgrd", "ctd"):
+        write_dataset(root / name, 4, seed=0, params=SynthParams(width=96, height=72),
+                      ratios=(2, 1, 1), progress=False, encoding=name)  # fmt: skip
+        out[name] = root / name / "data.yaml"
+    return out
+
+
+def test_a_dataset_of_another_encoding_is_refused_naming_both(synth_ds):
+    path = synth_ds["bgrd"]
+    with pytest.raises(ConfigError) as exc:
+        check_data_yaml(path, channels=4, task="pose", encoding="ctd", model="yolov7-tiny-ctd")
+    assert str(exc.value) == (
+        f"{path}: the dataset is encoded 'bgrd' (B,G,R,D) but model yolov7-tiny-ctd takes 'ctd' "
+        "(L,a,b,N); write it with pickpoint synth --encoding ctd"
+    )
+    with pytest.raises(ConfigError, match=r"encoded 'ctd' \(L,a,b,N\) but the model takes 'bgrd'"):
+        check_data_yaml(synth_ds["ctd"], encoding="bgrd")
+    assert check_data_yaml(synth_ds["ctd"], encoding="ctd")["encoding"] == "ctd"
+    assert check_data_yaml(synth_ds["bgrd"], channels=4, encoding="bgrd")["encoding"] == "bgrd"
+
+
+def test_channel_and_encoding_mismatch_names_both(synth_ds):
+    with pytest.raises(ShapeError) as exc:
+        check_data_yaml(synth_ds["bgrd"], channels=3, encoding="rgb", model="yolo-scm")
+    msg = str(exc.value)
+    assert "the model takes 3-channel input but the data declares channels: 4" in msg
+    assert "encoded 'bgrd' (B,G,R,D) but model yolo-scm takes 'rgb' (B,G,R)" in msg
+
+
+def test_a_dataset_without_encoding_is_accepted_when_channels_agree(ds):
+    assert "encoding" not in yaml.safe_load(ds.read_text())
+    for enc in ("bgrd", "ctd"):
+        check_data_yaml(ds, channels=4, task="pose", encoding=enc)
+    with pytest.raises(ShapeError, match="model takes 3-channel input"):
+        check_data_yaml(ds, encoding="rgb")
+
+
+def test_a_bgrd_dataset_read_as_three_channels_is_rgb(synth_ds, tmp_path):
+    """``channels: 3`` makes Ultralytics read B, G, R only: how the RGB rows of seed 000 Table 1
+    train on the RGB-D images (pickpoint.eval.dataset.absolute_data_yaml)."""
+    from pickpoint.eval.dataset import absolute_data_yaml
+
+    rgb = absolute_data_yaml(synth_ds["bgrd"], tmp_path / "data_3ch.yaml", channels=3)
+    assert yaml.safe_load(rgb.read_text())["encoding"] == "bgrd"
+    check_data_yaml(rgb, channels=3, task="pose", encoding="rgb")
+    with pytest.raises(
+        ConfigError,
+        match=r"4 channels, but the data declares channels: 3 \(Ultralytics would read L,a,b\)",
+    ):
+        check_data_yaml(absolute_data_yaml(synth_ds["ctd"], tmp_path / "c3.yaml", channels=3))
+
+
+def test_unknown_encoding_field_and_images_marked_otherwise(synth_ds, ds):
+    _edit(ds, encoding="hsv")
+    with pytest.raises(
+        ConfigError,
+        match="field 'encoding': unknown input encoding 'hsv'; known encodings: rgb, bgrd, ctd",
+    ):
+        check_data_yaml(ds)
+    _edit(ds, encoding=None)
+    # a ctd image among unmarked ones: refused against the model's encoding, naming the file
+    ctd_png = next((synth_ds["ctd"].parent / "images" / "train").glob("*.png"))
+    img = sorted((ds.parent / "images" / "val").glob("*.png"))[0]
+    shutil.copy(ctd_png, img)
+    with pytest.raises(
+        ConfigError,
+        match=rf"{img.name}: image is marked as encoding 'ctd' but the model's encoding is 'bgrd'",
+    ):
+        check_data_yaml(ds, encoding="bgrd")
+    _edit(ds, encoding="bgrd")
+    with pytest.raises(ConfigError, match="but the dataset's encoding is 'bgrd'"):
+        check_data_yaml(ds)
+
+
+def test_training_a_ctd_model_on_bgrd_data_is_refused_before_ultralytics(synth_ds, tmp_path):
+    from pickpoint.models import create
+
+    model = create("yolov7-tiny-ctd", scale="n")
+    with pytest.raises(ConfigError, match="but model yolov7-tiny-ctd takes 'ctd' .*--encoding ctd"):
+        model.train(data=str(synth_ds["bgrd"]), project=str(tmp_path), epochs=1, device="cpu")
+    with pytest.raises(ConfigError, match="encoded 'ctd' .* but model starbl-yolo takes 'bgrd'"):
+        create("starbl-yolo").val(data=str(synth_ds["ctd"]), device="cpu")
+    assert not any(tmp_path.iterdir())  # nothing started
+
+
+def test_cli_train_on_another_encoding_is_one_line(synth_ds, capsys):
+    argv = ["train", "--model", "yolov7-tiny-ctd", "--data", str(synth_ds["bgrd"]), "--epochs", "1"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "'bgrd' (B,G,R,D) but model yolov7-tiny-ctd takes 'ctd' (L,a,b,N)" in err
+    assert err.count("\n") == 1

@@ -316,7 +316,7 @@ def test_detect_with_a_rig_says_nothing_about_rigs(tmp_path, toy_rgbd, untrained
 # ---- results are strict JSON --------------------------------------------------------------------
 def test_results_never_contain_nan_or_infinity_tokens(tmp_path):
     inf, nan = np.inf, np.nan
-    r = HarvestResult(
+    r = HarvestResult.from_single_point(
         class_id=[0],
         confidence=[nan],
         xyxy=[[1, 2, inf, 4]],
@@ -338,8 +338,14 @@ def test_results_never_contain_nan_or_infinity_tokens(tmp_path):
     doc = json.loads(text, parse_constant=refuse)
     t = doc["targets"][0]
     assert t["confidence"] is None and t["xyxy"] == [1.0, 2.0, None, 4.0]
-    assert t["pick_xy"] == [None, 3.0] and t["depth_m"] is None and t["distance_m"] is None
-    assert t["xyz_camera"] == [None, None, 1.0] and t["xyz_base"] == [None, 0.0, 0.0]
+    assert t["distance_m"] is None
+    assert t["points"]["cut"] == {
+        "xy": [None, 3.0],
+        "confidence": None,
+        "depth_m": None,
+        "xyz_camera": [None, None, 1.0],
+        "xyz_base": [None, 0.0, 0.0],
+    }
     assert doc["timings_ms"] == {"model": None}
     back = HarvestResult.from_json(tmp_path / "r.json")
     assert back.to_dict() == doc

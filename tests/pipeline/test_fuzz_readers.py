@@ -4,15 +4,27 @@ object or a ``PickpointError`` - never another exception (docs/trust.md)."""
 import copy
 import json
 import math
+import os
 
-import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pickpoint.errors import PickpointError
 from pickpoint.pipeline import SCHEMA, HarvestResult, PerceptionConfig
+from pickpoint.pipeline.result import SCHEMA_V1, json_schema
+from tests.pipeline._result_samples import multi_point_result, v1_document
 
-FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+try:
+    import jsonschema
+except ImportError:  # pragma: no cover - a dev dependency
+    jsonschema = None
+
+# PICKPOINT_FUZZ_EXAMPLES=5000 for a longer hunt than the suite's default
+FUZZ = settings(
+    max_examples=int(os.environ.get("PICKPOINT_FUZZ_EXAMPLES", "150")),
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 
 # JSON-ish values: what YAML/JSON parsers hand over (plus NaN/inf and huge integers).
 scalars = st.one_of(
@@ -64,20 +76,8 @@ def test_config_from_dict_is_valid_or_a_pickpoint_error(data):
     assert PerceptionConfig.from_dict(cfg.to_dict()) == cfg
 
 
-def _valid_doc():
-    nan = np.nan
-    return HarvestResult(
-        class_id=[0, 1, 0], confidence=[0.9, 0.8, 0.7],
-        xyxy=[[10, 10, 50, 80], [100, 20, 160, 90], [200, 30, 240, 100]],
-        pick_xy=[[30, 12], [nan, nan], [220, 33]], pick_confidence=[0.95, nan, 0.9],
-        depth_m=[0.55, 0.6, 0.5], xyz_camera=[[0.1, -0.2, 0.55], [nan] * 3, [0.2, -0.2, 0.5]],
-        xyz_base=[[0.5, 0.1, 1.0], [nan] * 3, [0.6, 0.1, 1.0]], distance_m=[0.59, nan, 0.57],
-        order=[1, -1, 0], names={0: "pickable", 1: "non-pickable"}, frame_id="f1",
-        image_size=(640, 480), timings_ms={"model": 12.5},
-    ).to_dict()  # fmt: skip
-
-
-VALID = _valid_doc()
+VALID = multi_point_result().to_dict()
+VALID_V1 = v1_document()
 
 
 def _paths(node, prefix=()):
@@ -91,22 +91,28 @@ def _paths(node, prefix=()):
             yield from _paths(v, (*prefix, i))
 
 
-PATHS = [p for p in _paths(VALID) if p]
+PATHS = [("v2", p) for p in _paths(VALID) if p] + [("v1", p) for p in _paths(VALID_V1) if p]
+_SCHEMA = json_schema()
 
 
-def _check(result):
-    """A loaded result is internally consistent and writes strict JSON that loads back."""
+def _check(result, doc=None):
+    """A loaded result is internally consistent and writes strict JSON that loads back; a /2
+    document that the reader accepted also passes the published JSON Schema (the reader is the
+    stricter of the two)."""
     assert isinstance(result, HarvestResult)
-    assert set(result.class_id.tolist()) <= set(result.names)
-    doc = result.to_dict()
-    text = json.dumps(doc, allow_nan=False)
-    assert HarvestResult.from_json(text).to_dict() == doc
+    assert not result.names or set(result.class_id.tolist()) <= set(result.names)
+    assert result.points_xy.shape == (len(result), len(result.point_names), 2)
+    out = result.to_dict()
+    text = json.dumps(out, allow_nan=False)
+    assert HarvestResult.from_json(text).to_dict() == out
+    if jsonschema is not None:
+        assert jsonschema.Draft202012Validator(_SCHEMA).is_valid(out)
+        if isinstance(doc, dict) and doc.get("schema") == SCHEMA:
+            assert jsonschema.Draft202012Validator(_SCHEMA).is_valid(doc)
 
 
-@FUZZ
-@given(st.sampled_from(PATHS), st.one_of(jsonish, st.just(...)), st.integers(0, 2))
-def test_mutated_documents_are_valid_or_a_pickpoint_error(path, value, extra):
-    doc = copy.deepcopy(VALID)
+def _replace(doc, path, value):
+    doc = copy.deepcopy(doc)
     node = doc
     for key in path[:-1]:
         node = node[key]
@@ -114,6 +120,14 @@ def test_mutated_documents_are_valid_or_a_pickpoint_error(path, value, extra):
         del node[path[-1]]
     else:
         node[path[-1]] = value
+    return doc
+
+
+@FUZZ
+@given(st.sampled_from(PATHS), st.one_of(jsonish, st.just(...)), st.integers(0, 2))
+def test_mutated_documents_are_valid_or_a_pickpoint_error(where, value, extra):
+    version, path = where
+    doc = _replace(VALID if version == "v2" else VALID_V1, path, value)
     targets = doc.get("targets")
     if extra == 1 and isinstance(targets, list) and targets:  # one more target, a copy
         targets.append(copy.deepcopy(targets[-1]))
@@ -121,7 +135,21 @@ def test_mutated_documents_are_valid_or_a_pickpoint_error(path, value, extra):
         result = HarvestResult.from_dict(doc)
     except PickpointError:
         return
-    _check(result)
+    _check(result, doc)
+
+
+point = st.fixed_dictionaries(
+    {k: jsonish for k in ("xy", "confidence", "depth_m", "xyz_camera", "xyz_base")}
+)
+target = st.fixed_dictionaries(
+    {"class_id": st.one_of(st.integers(-1, 3), jsonish), "confidence": jsonish,
+     "xyxy": st.one_of(st.lists(st.floats(0, 99), min_size=4, max_size=4), jsonish),
+     "order": st.one_of(st.integers(-1, 2), jsonish), "distance_m": jsonish,
+     "points": st.one_of(st.fixed_dictionaries({"cut": point}), jsonish)},
+    optional={"attributes": st.dictionaries(
+        st.sampled_from(["ripeness", "diameter_m", "cluster_id", "mask_rle", "x_a", "bad"]),
+        jsonish, max_size=3)},
+)  # fmt: skip
 
 
 @FUZZ
@@ -131,21 +159,35 @@ def test_mutated_documents_are_valid_or_a_pickpoint_error(path, value, extra):
         st.fixed_dictionaries(
             {
                 "schema": st.just(SCHEMA),
+                "targets": st.lists(st.one_of(target, jsonish), max_size=3),
+                "names": st.one_of(st.just({"0": "a", "1": "b"}), jsonish),
+                "pickable_ids": jsonish,
+                "image_size": st.one_of(st.just([640, 480]), jsonish),
+                "point_names": st.one_of(st.just(["cut"]), jsonish),
+                "primary_point": st.one_of(st.just("cut"), jsonish),
+            },
+            optional={"frame_id": jsonish, "timings_ms": jsonish, "dropped_out_of_range": jsonish,
+                      "counts": jsonish, "clusters": jsonish, "attribute_units": jsonish,
+                      "method": jsonish, "ripeness_names": jsonish, "conventions": jsonish},
+        ),
+        st.fixed_dictionaries(
+            {
+                "schema": st.just(SCHEMA_V1),
                 "targets": st.lists(jsonish, max_size=3),
                 "names": jsonish,
                 "pickable_ids": jsonish,
                 "image_size": jsonish,
             },
             optional={"frame_id": jsonish, "timings_ms": jsonish, "dropped_out_of_range": jsonish},
-        ),  # fmt: skip
+        ),
     )
-)
+)  # fmt: skip
 def test_arbitrary_documents_are_valid_or_a_pickpoint_error(doc):
     try:
         result = HarvestResult.from_dict(doc)
     except PickpointError:
         return
-    _check(result)
+    _check(result, doc)
 
 
 @FUZZ
@@ -154,7 +196,9 @@ def test_arbitrary_documents_are_valid_or_a_pickpoint_error(doc):
         st.text(max_size=40).map(lambda t: "{" + t),
         jsonish.map(lambda v: json.dumps(v)),  # NaN / Infinity tokens included
         st.sampled_from(PATHS).flatmap(
-            lambda p: jsonish.map(lambda v: json.dumps(_replace(VALID, p, v)))
+            lambda w: jsonish.map(
+                lambda v: json.dumps(_replace(VALID if w[0] == "v2" else VALID_V1, w[1], v))
+            )
         ),
     )
 )
@@ -166,14 +210,6 @@ def test_from_json_text_is_valid_or_a_pickpoint_error(text):
     _check(result)
 
 
-def _replace(doc, path, value):
-    doc = copy.deepcopy(doc)
-    node = doc
-    for key in path[:-1]:
-        node = node[key]
-    node[path[-1]] = value
-    return doc
-
-
-def test_the_unmutated_document_loads():
-    _check(HarvestResult.from_dict(copy.deepcopy(VALID)))
+def test_the_unmutated_documents_load():
+    _check(HarvestResult.from_dict(copy.deepcopy(VALID)), VALID)
+    _check(HarvestResult.from_dict(copy.deepcopy(VALID_V1)))

@@ -58,6 +58,7 @@ def test_marker_is_a_text_chunk_right_after_ihdr(tmp_path, fused):
             "depth_code": "linear 1..255, 0 = none",
             "near_mm": NEAR_MM,
             "far_mm": FAR_MM,
+            "encoding": "bgrd",  # pickpoint.rgbd.encodings
         }
     )
     assert is_rgbd_png(path)

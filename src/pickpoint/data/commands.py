@@ -49,6 +49,7 @@ def _synth(args: argparse.Namespace) -> int:
         occluded_visibility=args.occluded_visibility,
         progress=not args.quiet,
         overwrite=args.overwrite,
+        encoding=args.encoding,
     )
     d = stats.to_dict()
     print(
@@ -150,6 +151,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=0,
         help="keypoint of non-pickable bunches: 0 = unlabelled (seed 000), "
         "1 = occluded point with v=1 (seed 001 pi_NO)",
+    )
+    from pickpoint.rgbd.encodings import encoding_names, get_encoding
+
+    p.add_argument(
+        "--encoding",
+        choices=encoding_names(),
+        default="bgrd",
+        help="input encoding of the training images, as the model's input_encoding: "
+        + "; ".join(f"{n} = {get_encoding(n).order_text}" for n in encoding_names())
+        + " (default bgrd, seed 000)",
     )
     p.add_argument("--params", help="YAML file with SynthParams fields to override")
     p.add_argument("--coco", action="store_true", help="also write COCO keypoints JSON per split")

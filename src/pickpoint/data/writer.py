@@ -4,8 +4,11 @@ Layout (all paths relative; see docs/data.md)::
 
     OUT/
       data.yaml                       train/val/test: images/<split> (no `path` key: relative to
-                                      the yaml), channels: 4, kpt_shape: [1, 3], flip_idx, names
-      images/<split>/<name>.png       RGBA PNG = R, G, B, encoded depth (pickpoint.rgbd)
+                                      the yaml), channels: 4, kpt_shape: [1, 3], flip_idx, names,
+                                      encoding: bgrd (the input encoding of the images)
+      images/<split>/<name>.png       the frame in the dataset's input encoding
+                                      (pickpoint.rgbd.encodings; default bgrd: RGBA PNG = R, G,
+                                      B, encoded depth, marked with "encoding": "bgrd")
       labels/<split>/<name>.txt       class cx cy w h px py v
       raw/rig.yaml                    camera rig (identity: depth registered to colour)
       raw/<frame>_color.png           8-bit RGB
@@ -17,6 +20,15 @@ Layout (all paths relative; see docs/data.md)::
       labelme/<split>/<frame>.json    LabelMe (--labelme), pointing at raw/<frame>_color.png
       contact_sheet.png               a few frames with labels drawn (--contact-sheet)
       synth.yaml                      generator parameters, seed and counts
+
+The training images are written in the encoding (``--encoding``) rather than produced from the
+raw colour/depth on the fly: Ultralytics trains, validates and caches from image files, so the
+file is the one place where the dataloader's input is defined, and ``encode(frame)`` written by
+:func:`pickpoint.rgbd.encodings.write_encoded_image` reads back as exactly the array the
+pipeline passes to ``predict`` (docs/decisions.md, "Input encodings"). Encodings that need
+intrinsics (``ctd``) use the generator's rig; augmented copies are encoded after augmentation
+(a horizontal flip keeps the rig, the principal point being at the image centre; the affine
+warps of x7 are encoded with the unwarped intrinsics, an approximation like the warp itself).
 """
 
 from __future__ import annotations
@@ -304,8 +316,14 @@ def write_dataset(
     progress: bool = True,
     sheet_frames: int = 6,
     overwrite: bool = False,
+    encoding: str = "bgrd",
 ) -> DatasetStats:
     """Generate ``n`` frames into ``out`` (see the module docstring for the layout).
+
+    ``encoding`` names the input encoding of the training images
+    (:func:`pickpoint.rgbd.encodings.encoding_names`: ``rgb``, ``bgrd``, ``ctd``); it is
+    recorded with its channel count in ``data.yaml`` (``encoding:``, ``channels:``), and each
+    4-channel image's marker names it. The raw colour/depth/ground truth do not depend on it.
 
     ``out`` carries :data:`pickpoint.files.INCOMPLETE_MARKER` from before the first file until
     after the last one, so an interrupted run (Ctrl-C, a full disk) leaves a folder that
@@ -318,8 +336,14 @@ def write_dataset(
     from pickpoint.data.formats import coco as coco_fmt
     from pickpoint.data.formats import labelme as labelme_fmt
     from pickpoint.data.formats.yolo_pose import write_data_yaml, write_labels
-    from pickpoint.rgbd import CameraRig, RGBDFrame, fuse_rgbd, write_rgbd_png
+    from pickpoint.rgbd import CameraRig, RGBDFrame
+    from pickpoint.rgbd.encode import FAR_MM, NEAR_MM
+    from pickpoint.rgbd.encodings import get_encoding, write_encoded_image
 
+    try:
+        enc = get_encoding(encoding)
+    except ConfigError as exc:
+        raise ConfigError(f"synth: --encoding: {exc}") from None
     if n < 1:
         raise ConfigError(f"synth: --n must be >= 1, got {n}")
     if augment not in ("none", "x5", "x7"):
@@ -386,11 +410,25 @@ def write_dataset(
                 name = fid if suffix == "orig" else f"{fid}_{suffix}"
                 a = ImageAnn(f"images/{split}/{name}.png", s.ann.width, s.ann.height, s.ann.objects)
                 if s.depth.any():
-                    fused = fuse_rgbd(RGBDFrame(s.color, s.depth, frame_id=name))
-                else:  # nothing within sensor range (possible with custom params): depth code 0
-                    fused = np.concatenate([s.color, np.zeros_like(s.color[..., :1])], axis=2)
+                    x = enc.encode(RGBDFrame(s.color, s.depth, rig, frame_id=name), NEAR_MM, FAR_MM)
+                elif enc.encode_color_only is not None:
+                    # nothing within sensor range (possible with custom params): depth-derived
+                    # channels 0 (an RGBDFrame refuses all-zero depth)
+                    x = enc.encode_color_only(s.color)
+                else:
+                    raise ConfigError(
+                        f"synth: frame {name} has no depth reading and encoding {enc.name!r} "
+                        "cannot encode a frame without depth"
+                    )
                 jobs.append(
-                    pool.submit(write_rgbd_png, out / "images" / split / f"{name}.png", fused)
+                    pool.submit(
+                        write_encoded_image,
+                        out / "images" / split / f"{name}.png",
+                        x,
+                        enc,
+                        NEAR_MM,
+                        FAR_MM,
+                    )
                 )
                 write_labels(out / "labels" / split / f"{name}.txt", a)
                 coco_images[split].append(a)
@@ -433,7 +471,14 @@ def write_dataset(
         # so that no background thread writes into OUT after this function has returned.
         pool.shutdown(wait=True, cancel_futures=True)
         bar.close()
-    write_data_yaml(out / "data.yaml", CLASS_NAMES, (1, 3), flip_idx, channels=4)
+    write_data_yaml(
+        out / "data.yaml",
+        CLASS_NAMES,
+        (1, 3),
+        flip_idx,
+        channels=enc.channels,
+        extra={"encoding": enc.name},
+    )
     if coco:
         (out / "annotations").mkdir(exist_ok=True)
         for s in SPLITS:

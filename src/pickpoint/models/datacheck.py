@@ -16,16 +16,26 @@ checks the same things first and names the file, field and expected value:
 * images have the declared ``channels``: for ``channels`` other than 1 and 3 Ultralytics reads
   them unchanged, so a 3-channel PNG in a ``channels: 4`` dataset would crash training. The
   channel count of a PNG is read from its header (no pixel decoding); other files are decoded
-  once through pickpoint's bounded image reader.
+  once through pickpoint's bounded image reader;
+* the dataset's input encoding (``encoding:``, written by ``pickpoint synth --encoding``) is the
+  model's (:mod:`pickpoint.rgbd.encodings`): a ``ctd`` model is not trained on ``bgrd`` images.
+  A ``data.yaml`` without ``encoding:`` (older datasets, other tools) is accepted when the
+  channels agree. ``channels: 3`` on a 4-channel dataset makes Ultralytics read the first three
+  channels only (``IMREAD_COLOR`` drops the fourth), so a ``bgrd`` dataset read that way is an
+  ``rgb`` one (the RGB rows of seed 000 Table 1 train on it). 4-channel images whose marker
+  names another encoding than the dataset's (or, without ``encoding:``, the model's) are refused.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pickpoint.errors import ConfigError, FileFormatError, ShapeError
 from pickpoint.files import check_complete, read_yaml
+
+if TYPE_CHECKING:
+    from pickpoint.rgbd.encodings import Encoding
 
 __all__ = ["check_data_yaml", "image_channels"]
 
@@ -41,15 +51,62 @@ def image_channels(path: Path) -> int:
     palette PNGs and other formats are decoded once through the bounded reader
     (:func:`pickpoint.rgbd.images.read_image`, which refuses decompression bombs).
     """
+    return _image_info(path)[0]
+
+
+def _image_info(path: Path) -> tuple[int, str | None]:
+    """(channels, the encoding its pickpoint marker names explicitly or ``None``)."""
     import cv2
 
+    from pickpoint.rgbd.encode import rgbd_png_marker
     from pickpoint.rgbd.images import read_image, read_png_header
 
     header = read_png_header(path)
+    marker = rgbd_png_marker(path) if header is not None else None  # a few small reads
+    named = marker.get("encoding") if marker is not None else None
+    named = named if isinstance(named, str) else None
     if header is not None and header.color_type != 3:  # palette PNGs expand on decode
-        return header.channels
+        return header.channels, named
     img = read_image(path, cv2.IMREAD_UNCHANGED, "training image")
-    return 1 if img.ndim == 2 else int(img.shape[2])
+    return (1 if img.ndim == 2 else int(img.shape[2])), named
+
+
+def _dataset_encoding(doc: dict[str, Any], declared: int, path: Path) -> tuple[Any, Any]:
+    """(the encoding ``encoding:`` names, the one Ultralytics' reading of ``channels`` gives);
+    ``(None, None)`` without ``encoding:``."""
+    from pickpoint.rgbd.encodings import encoding_names, get_encoding
+
+    name = doc.get("encoding")
+    if name is None:
+        return None, None
+    if not isinstance(name, str):
+        raise ConfigError(f"{path}: field 'encoding' must be a string, got {name!r}")
+    try:
+        enc = get_encoding(name)
+    except ConfigError:
+        raise ConfigError(
+            f"{path}: field 'encoding': unknown input encoding {name!r}; known encodings: "
+            f"{', '.join(encoding_names())}"
+        ) from None
+    if declared == enc.channels:
+        return enc, enc
+    if declared == 3 and enc.channels == 4:  # IMREAD_COLOR keeps channels 0..2
+        for other in map(get_encoding, encoding_names()):
+            if other.channels == 3 and other.order == enc.order[:3]:
+                return enc, other
+    read = f" (Ultralytics would read {','.join(enc.order[:3])})" if declared == 3 else ""
+    raise ConfigError(
+        f"{path}: field 'encoding' is {enc.describe()}, {enc.channels} channels, but the data "
+        f"declares channels: {declared}{read}, which is no registered encoding"
+    )
+
+
+def _mismatch(have: Encoding, want: Encoding, model: str | None) -> str:
+    who = f"model {model}" if model else "the model"
+    return (
+        f"the dataset is encoded {have.describe()} but {who} takes {want.describe()}; "
+        f"write it with pickpoint synth --encoding {want.name}"
+    )
 
 
 def _split_images(entry: str, root: Path, where: str) -> list[Path]:
@@ -84,7 +141,11 @@ def _label_of(img: Path) -> Path:
 
 
 def check_data_yaml(
-    data: str | Path, channels: int | None = None, task: str | None = None
+    data: str | Path,
+    channels: int | None = None,
+    task: str | None = None,
+    encoding: str | Encoding | None = None,
+    model: str | None = None,
 ) -> dict[str, Any]:
     """Validate an Ultralytics ``data.yaml`` and its images; return the parsed mapping.
 
@@ -92,12 +153,29 @@ def check_data_yaml(
         data: path of the YAML.
         channels: channels the model takes; checked against ``channels:`` and the images.
         task: ``"pose"`` requires ``kpt_shape``.
+        encoding: the input encoding the model takes (a name or an
+            :class:`~pickpoint.rgbd.encodings.Encoding`); checked against ``encoding:`` and the
+            images' markers. ``channels`` defaults to its channel count.
+        model: the model's name, for messages.
 
     Raises:
         FileFormatError: missing/unparsable file, missing folders, no images or labels,
-            an interrupted writer's output. ConfigError: a field of the wrong type or value.
-        ShapeError: images whose channel count differs from the declared one.
+            an interrupted writer's output. ConfigError: a field of the wrong type or value;
+            a dataset whose encoding differs from the model's (the message names both and the
+            ``pickpoint synth --encoding`` that writes the right one).
+        ShapeError: images whose channel count differs from the declared one, or a model whose
+            channel count differs from the data's.
+
+    Example:
+        ``data.yaml: the dataset is encoded 'bgrd' (B,G,R,D) but model yolov7-tiny-ctd takes
+        'ctd' (L,a,b,N); write it with pickpoint synth --encoding ctd``
     """
+    want_enc = None
+    if encoding is not None:
+        from pickpoint.rgbd.encodings import get_encoding
+
+        want_enc = get_encoding(encoding)
+        channels = want_enc.channels if channels is None else channels
     path = Path(data)
     doc = read_yaml(path, "data config")
     if not isinstance(doc, dict):
@@ -126,11 +204,19 @@ def check_data_yaml(
     declared = doc.get("channels", 3)
     if isinstance(declared, bool) or not isinstance(declared, int) or declared < 1:
         raise ConfigError(f"{path}: field 'channels' must be a positive integer, got {declared!r}")
+    stored_enc, data_enc = _dataset_encoding(doc, declared, path)
     if channels is not None and declared != channels:
+        also = ""
+        if data_enc is not None and want_enc is not None:
+            also = "; " + _mismatch(data_enc, want_enc, model)
         raise ShapeError(
             f"{path}: the model takes {channels}-channel input but the data declares "
-            f"channels: {declared}"
+            f"channels: {declared}{also}"
         )
+    if data_enc is not None and want_enc is not None and data_enc.name != want_enc.name:
+        raise ConfigError(f"{path}: {_mismatch(data_enc, want_enc, model)}")
+    # the encoding the images' markers must name (files without an explicit one pass)
+    image_enc = stored_enc if stored_enc is not None else want_enc
     if task == "pose":
         kpt = doc.get("kpt_shape")
         if not (
@@ -169,11 +255,18 @@ def check_data_yaml(
             for p in images:
                 if not p.is_file():
                     raise FileFormatError(f"{path}: {split} lists {p}, which does not exist")
-                have = image_channels(p)
+                have, named = _image_info(p)
                 if have != declared:
                     raise ShapeError(
                         f"{p}: image has {have} channel(s) but {path} declares channels: "
                         f"{declared} (Ultralytics reads such images unchanged); write "
                         f"{declared}-channel images or fix 'channels'"
+                    )
+                if named is not None and image_enc is not None and named != image_enc.name:
+                    whose = "the dataset's" if stored_enc is not None else "the model's"
+                    raise ConfigError(
+                        f"{p}: image is marked as encoding {named!r} but {whose} encoding is "
+                        f"{image_enc.describe()} ({path}); write the dataset again with "
+                        f"pickpoint synth --encoding {image_enc.name}"
                     )
     return doc

@@ -184,10 +184,18 @@ def load_cfg(
 ) -> tuple[dict[str, Any], ModelCard | None]:
     """Model YAML dict for a packaged name or a YAML path, with ``scale`` and ``channels`` applied.
 
-    ``channels`` overrides the config's input (3 -> ``BGR``, 4 -> ``BGRD``), e.g. to train an RGB
-    paper model on RGB-D data. Returns ``(cfg, card)``; ``card`` is ``None`` for a user YAML.
+    The returned dict always carries a consistent ``input_encoding`` (a name of
+    :mod:`pickpoint.rgbd.encodings`), ``input_order`` and ``channels``. A YAML without
+    ``input_encoding`` gets it from ``input_order`` (``BGR`` -> ``rgb``, ``BGRD`` -> ``bgrd``)
+    or its channel count (:func:`~pickpoint.rgbd.encodings.encoding_of_cfg`).
+
+    ``channels`` overrides the config's input, e.g. to train an RGB paper model on RGB-D data:
+    4 -> ``bgrd`` unless the YAML's own encoding has 4 channels (``yolov7-tiny-ctd`` stays
+    ``ctd``), 3 -> ``rgb``. Returns ``(cfg, card)``; ``card`` is ``None`` for a user YAML.
     """
     from ultralytics.nn.tasks import yaml_model_load
+
+    from pickpoint.rgbd.encodings import encoding_of_cfg, get_encoding
 
     p = Path(str(name_or_path))
     card: ModelCard | None = None
@@ -208,13 +216,29 @@ def load_cfg(
             f"scale {scale!r} is not defined for {name_or_path}; available: {sorted(scales)}"
         )
     cfg["scale"] = scale
+    where = f"model config {name_or_path}"
+    enc = encoding_of_cfg(cfg, where=where)
+    if "input_encoding" in cfg:  # the declared keys must agree with the declared encoding
+        order = cfg.get("input_order")
+        if order is not None and str(order) != enc.input_order:
+            raise ConfigError(
+                f"{where}: input_order {order!r} contradicts input_encoding {enc.describe()}, "
+                f"whose order is {enc.input_order!r}; drop input_order or make them agree"
+            )
+        declared = cfg.get("channels")
+        if declared is not None and declared != enc.channels:
+            raise ConfigError(
+                f"{where}: channels {declared!r} contradicts input_encoding {enc.describe()}, "
+                f"which has {enc.channels} channels"
+            )
     if channels is not None:
         if channels not in (3, 4):
             raise ConfigError(f"channels must be 3 (BGR) or 4 (BGR + depth), got {channels}")
-        cfg["channels"] = channels
-        cfg["input_order"] = "BGRD" if channels == 4 else "BGR"
-    order = cfg.get("input_order")
-    cfg["channels"] = len(order) if order else int(cfg.get("channels", 3))
+        if enc.channels != channels:
+            enc = get_encoding("bgrd" if channels == 4 else "rgb")
+    cfg["channels"] = enc.channels
+    cfg["input_order"] = enc.input_order
+    cfg["input_encoding"] = enc.name
     return cfg, card
 
 

@@ -130,7 +130,10 @@ class _PickpointTrainerMixin:
 
     def build_dataset(self, img_path: str, mode: str = "train", batch: int | None = None):
         dataset = super().build_dataset(img_path, mode=mode, batch=batch)  # type: ignore[misc]
-        if mode == "train" and int(self.data.get("channels", 3)) == 4:
+        # HSV jitter on channels 0..2 is colour jitter only for B, G, R (+ D); for other
+        # encodings (ctd: L, a, b, N) Ultralytics' RandomHSV stays, which skips >3 channels.
+        encoding = self.data.get("encoding", "bgrd")
+        if mode == "train" and int(self.data.get("channels", 3)) == 4 and encoding == "bgrd":
             install_colour_hsv(dataset)
         return dataset
 
@@ -271,14 +274,27 @@ class PickpointYOLO(YOLO):
         self.model_name = cfg
 
     def _check_data(self, data: Any) -> None:
-        """:func:`pickpoint.models.datacheck.check_data_yaml` with this model's channels."""
+        """:func:`pickpoint.models.datacheck.check_data_yaml` with this model's channels and
+        input encoding (``input_encoding`` of its YAML, :mod:`pickpoint.rgbd.encodings`): a
+        dataset of another encoding is refused, naming both."""
         from pickpoint.models.datacheck import check_data_yaml
+        from pickpoint.rgbd.encodings import encoding_of_cfg
 
         if not str(data).lower().endswith((".yaml", ".yml")):
             raise FileFormatError(f"data config {data}: expected a data.yaml path")
         yaml = getattr(self.model, "yaml", None)
         want = yaml.get("channels") if isinstance(yaml, dict) else None
-        check_data_yaml(data, channels=int(want) if want else None, task=self.task)
+        name = self.card.name if self.card is not None else getattr(self, "model_name", None)
+        encoding = (
+            encoding_of_cfg(yaml, where=str(name or "model")) if isinstance(yaml, dict) else None
+        )
+        check_data_yaml(
+            data,
+            channels=int(want) if want else None,
+            task=self.task,
+            encoding=encoding,
+            model=str(name) if name else None,
+        )
 
     def val(self, validator: Any = None, **kwargs: Any):
         """Ultralytics ``val`` after :meth:`_check_data` of ``data`` (when given)."""

@@ -2,6 +2,7 @@
 
 from pickpoint.pipeline.commands import DetectInterrupted
 from pickpoint.pipeline.config import PerceptionConfig
+from pickpoint.pipeline.methods import Method, MethodOutput, method_names, register_method
 from pickpoint.pipeline.ordering import STRATEGIES, order_targets
 from pickpoint.pipeline.overlay import draw_result
 from pickpoint.pipeline.perception import (
@@ -10,10 +11,16 @@ from pickpoint.pipeline.perception import (
     NoRigWarning,
     model_channels,
 )
-from pickpoint.pipeline.result import SCHEMA, HarvestResult
+from pickpoint.pipeline.result import ATTRIBUTE_UNITS, SCHEMA, HarvestResult, json_schema
 from pickpoint.pipeline.weights import default_weights
 
 __all__ = [
+    "ATTRIBUTE_UNITS",
+    "Method",
+    "MethodOutput",
+    "json_schema",
+    "method_names",
+    "register_method",
     "DepthRequiredError",
     "DetectInterrupted",
     "HarvestPerception",

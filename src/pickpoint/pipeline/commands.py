@@ -255,7 +255,8 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     from pickpoint.pipeline.config import PerceptionConfig
 
     cfg = PerceptionConfig.load(args.config) if args.config else PerceptionConfig()
-    overrides = {k: v for k, v in (("imgsz", args.imgsz), ("conf", args.conf)) if v is not None}
+    given = (("imgsz", args.imgsz), ("conf", args.conf), ("method", args.method))
+    overrides = {k: v for k, v in given if v is not None}
     if overrides:
         cfg = PerceptionConfig.from_dict({**cfg.to_dict(), **overrides})
     interrupted: DetectInterrupted | None = None
@@ -298,5 +299,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--conf", type=float, help="confidence threshold")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--method", help="post-processing method (default: the one the model names; "
+                   "a registered name or module:Class, docs/decisions.md 'Methods')")  # fmt: skip
     add_trust_argument(p)
     p.set_defaults(func=with_trust(_cmd_detect))

@@ -45,6 +45,9 @@ class PerceptionConfig:
         ordering: harvest-order strategy, a name in ``pickpoint.pipeline.ordering.STRATEGIES``.
         pickable_names: class names that are pickable targets.
         device: torch device for the model (``"cpu"``, ``"0"``...).
+        method: the post-processing method (:mod:`pickpoint.pipeline.methods`), a registered
+            name or ``module:Class``; ``None`` takes the one the model names (its YAML's
+            ``method:``; ``starbl`` for one-keypoint pose models).
     """
 
     near_mm: float = NEAR_MM
@@ -62,6 +65,7 @@ class PerceptionConfig:
     ordering: str = "nearest"
     pickable_names: tuple[str, ...] = ("pickable",)
     device: str = "cpu"
+    method: str | None = None
 
     def __post_init__(self) -> None:
         self._check_types()
@@ -148,6 +152,8 @@ class PerceptionConfig:
             integer(name)
         if not isinstance(self.ordering, str):
             raise fail("ordering", "a strategy name (text)")
+        if self.method is not None and not isinstance(self.method, str):
+            raise fail("method", "a method name (text) or null")
         names = self.pickable_names
         if isinstance(names, str | bytes) or not isinstance(names, list | tuple):
             raise fail("pickable_names", "a list of class names")

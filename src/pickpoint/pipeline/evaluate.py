@@ -3,6 +3,9 @@
 Used by ``pickpoint demo``, the model card and the end-to-end tests: detection precision /
 recall of pickable bunches (class and IoU >= 0.5), picking-point error in pixels and the 3D
 error in millimetres of the pipeline's own ``xyz_camera`` against the generator's 3D point.
+Results are scored on their *primary* point (``HarvestResult.primary_point``, ``cut`` for
+StarBL-YOLO): the synthetic ground truth labels one picking point per bunch; other named points
+do not change the numbers.
 """
 
 from __future__ import annotations
@@ -38,10 +41,12 @@ def synth_ground_truth(frame) -> Instances:
 
 
 def result_instances(result: HarvestResult) -> Instances:
-    """A :class:`HarvestResult` as scored :class:`Instances` (picking points as keypoint 0)."""
+    """A :class:`HarvestResult` as scored :class:`Instances`: the primary point (``pick_xy``,
+    ``xyz_camera``) as keypoint 0; a missing point (NaN) is not visible."""
+    pick_xy = np.array(result.pick_xy)  # copies: the result's views are read-only
     return Instances(
-        result.xyxy, result.class_id, result.confidence, result.pick_xy[:, None],
-        np.isfinite(result.pick_xy[:, :1]), result.xyz_camera[:, None],
+        result.xyxy, result.class_id, result.confidence, pick_xy[:, None],
+        np.isfinite(pick_xy[:, :1]), np.array(result.xyz_camera)[:, None],
     )  # fmt: skip
 
 

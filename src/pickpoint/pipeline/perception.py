@@ -1,13 +1,16 @@
 """``HarvestPerception``: one RGB-D frame in, harvest targets in robot coordinates out.
 
-Stages (each timed in ``HarvestResult.timings_ms``):
+The generic driver of every method (docs/decisions.md, "Methods"). Stages, each timed in
+``HarvestResult.timings_ms``:
 
-1. ``encode``: register depth to colour and build the network input exactly as the training
-   dataloader sees it (seed 000 §2.2.1 fusion, B, G, R, D order; see docs/decisions.md);
-2. ``model``: Ultralytics ``predict`` (NMS included) of the pose model;
-3. ``post``: classes, pickable / non-pickable split, picking points;
-4. ``3d``: robust depth near the point (seed 002 §2.2.4), back-projection, ``T_base_camera``,
-   working-distance filter (seed 000 §2.1.3) and harvest order.
+1. ``encode``: register depth to colour and build the network input with the encoding the model
+   declares (:mod:`pickpoint.rgbd.encodings`; the tensor equals the training dataloader's);
+2. ``model``: the method runs the network (Ultralytics ``predict``, NMS included);
+3. ``post``: the method turns the raw output into targets with named points
+   (:mod:`pickpoint.pipeline.methods`, one module per seed);
+4. ``3d``: shared by all methods - robust depth at every named point (seed 002 §2.2.4),
+   back-projection, ``T_base_camera``, working-distance filter (seed 000 §2.1.3), duplicates and
+   harvest order on the primary point (:mod:`pickpoint.pipeline.spatial`).
 """
 
 from __future__ import annotations
@@ -17,17 +20,19 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from pickpoint.errors import CalibrationError, ConfigError, PickpointError, ShapeError
 from pickpoint.pipeline.config import PerceptionConfig
+from pickpoint.pipeline.methods import Method, MethodOutput, get_method, method_for_model
 from pickpoint.pipeline.ordering import order_targets
 from pickpoint.pipeline.result import HarvestResult
+from pickpoint.pipeline.spatial import box_depth_m, duplicates, point_depth_m
 from pickpoint.rgbd.camera import CameraRig
-from pickpoint.rgbd.encode import decode_depth, encode_depth, to_network_order
+from pickpoint.rgbd.encode import decode_depth, to_network_order
+from pickpoint.rgbd.encodings import Encoding, encoding_of_model
 from pickpoint.rgbd.frame import RGBDFrame
-from pickpoint.rgbd.geometry import back_project, box_depth, surface_depth, transform_points
+from pickpoint.rgbd.geometry import back_project, transform_points
 from pickpoint.rgbd.transforms import check_rigid_transform
 
 __all__ = ["HarvestPerception", "DepthRequiredError", "NoRigWarning", "model_channels"]
@@ -78,26 +83,6 @@ def _load_model(model: Any, trust_checkpoint: bool = False) -> tuple[Any, str]:
     return model, Path(str(name)).stem
 
 
-def _duplicates(
-    xyz: np.ndarray, conf: np.ndarray, pickable: np.ndarray, radius_mm: float | None
-) -> np.ndarray:
-    """(N,) bool: pickable targets whose picking point lies within ``radius_mm`` of a more
-    confident pickable target's point - the same bunch detected twice with boxes that NMS
-    (IoU 0.7) kept apart. Only targets with a 3D point take part."""
-    dup = np.zeros(xyz.shape[0], dtype=bool)
-    if radius_mm is None:
-        return dup
-    idx = np.flatnonzero(pickable & np.isfinite(xyz[:, 0]))
-    idx = idx[np.argsort(-conf[idx], kind="stable")]
-    kept: list[int] = []
-    for i in idx:  # a handful of targets per frame
-        if kept and np.min(np.linalg.norm(xyz[kept] - xyz[i], axis=1)) * 1000.0 < radius_mm:
-            dup[i] = True
-        else:
-            kept.append(i)
-    return dup
-
-
 def _train_imgsz(model: Any) -> int:
     ckpt = getattr(model, "ckpt", None) or {}
     args = ckpt.get("train_args", {}) if isinstance(ckpt, dict) else {}
@@ -135,24 +120,27 @@ class HarvestPerception:
         T_base_camera: np.ndarray | None = None,
         config: PerceptionConfig | None = None,
         trust_checkpoint: bool = False,
+        method: str | type[Method] | None = None,
     ) -> None:
         self.config = config or PerceptionConfig()
         self.model, self.model_name = _load_model(model, trust_checkpoint)
         self.channels = model_channels(self.model)
-        if self.channels not in (3, 4):
+        self.encoding: Encoding = encoding_of_model(self.model)
+        if self.encoding.channels != self.channels:
             raise ConfigError(
-                f"model {self.model_name} takes {self.channels} channels; need 3 or 4"
+                f"model {self.model_name} takes {self.channels} channels but declares the "
+                f"{self.encoding.channels}-channel encoding {self.encoding.name!r}"
             )
         self.names = {int(k): str(v) for k, v in self.model.names.items()}
-        unknown = set(self.config.pickable_names) - set(self.names.values())
-        if unknown:
-            raise ConfigError(
-                f"pickable_names {sorted(unknown)} are not classes of {self.model_name} "
-                f"({sorted(self.names.values())})"
-            )
-        self.pickable_ids = tuple(
-            k for k, v in self.names.items() if v in self.config.pickable_names
-        )
+        chosen = method or self.config.method or method_for_model(self.model)
+        method_cls = get_method(chosen) if isinstance(chosen, str) else chosen
+        if not (isinstance(method_cls, type) and issubclass(method_cls, Method)):
+            raise ConfigError(f"method must be a name or a Method subclass, got {chosen!r}")
+        self.method: Method = method_cls(self.config, self.names)
+        self.method.check_model(self.model, self.model_name)
+        self.pickable_ids = self.method.pickable_ids
+        self.point_names = tuple(self.method.point_names)
+        self._primary = self.point_names.index(self.method.primary_point)
         self.imgsz = self.config.imgsz or _train_imgsz(self.model)
         self.rig = rig
         # A scaled, mirrored, non-finite or millimetre hand-eye result would silently move
@@ -179,26 +167,27 @@ class HarvestPerception:
     def prepare(self, frame: RGBDFrame | np.ndarray) -> tuple[np.ndarray, np.ndarray | None, Any]:
         """Network input (H, W, C) uint8 in the training dataloader's order, depth mm, rig.
 
-        ``frame`` is an :class:`RGBDFrame`, an (H, W, 3) RGB image (RGB models only) or an
-        (H, W, 4) fused R, G, B, D image (depth decoded from its 8-bit code for 3D).
+        ``frame`` is an :class:`RGBDFrame` (encoded with the model's declared encoding), an
+        (H, W, 3) RGB image (``rgb`` models only) or an (H, W, 4) fused R, G, B, D image
+        (``rgb``/``bgrd`` models; depth decoded from its 8-bit code for 3D).
         """
+        cfg = self.config
         if isinstance(frame, RGBDFrame):
             rig = self._frame_rig(frame)
             if rig is not None and frame.rig is None:
                 frame = RGBDFrame(frame.color, frame.depth, rig, frame.frame_id)
             frame = frame.registered()
-            depth = frame.depth
-            if self.channels == 4:  # R, G, B -> B, G, R, D as the dataloader reads our PNGs
-                x = cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGRA)
-                x[..., 3] = encode_depth(depth, self.config.near_mm, self.config.far_mm)
-            else:
-                x = cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR)
-            return x, depth, rig
+            return self.encoding.encode(frame, cfg.near_mm, cfg.far_mm), frame.depth, rig
         arr = np.asarray(frame)
         if arr.ndim != 3 or arr.shape[2] not in (3, 4) or arr.dtype != np.uint8:
             raise ShapeError(
                 "frame must be an RGBDFrame or an (H, W, 3|4) uint8 image, "
                 f"got {arr.shape} {arr.dtype}"
+            )
+        if self.encoding.name not in ("rgb", "bgrd"):
+            raise ShapeError(
+                f"model {self.model_name} takes the {self.encoding.name!r} encoding "
+                f"({self.encoding.order_text}), built from colour and depth: pass an RGBDFrame"
             )
         if arr.shape[2] == 3:
             if self.channels == 4:
@@ -210,7 +199,7 @@ class HarvestPerception:
             return np.ascontiguousarray(arr[..., ::-1]), None, self.rig
         if self.channels == 3:
             return np.ascontiguousarray(arr[..., 2::-1]), None, self.rig
-        depth = decode_depth(arr[..., 3], self.config.near_mm, self.config.far_mm)
+        depth = decode_depth(arr[..., 3], cfg.near_mm, cfg.far_mm)
         depth = np.nan_to_num(np.rint(depth), nan=0.0).astype(np.uint16)
         return to_network_order(arr), depth, self.rig
 
@@ -219,10 +208,7 @@ class HarvestPerception:
         t0 = time.perf_counter()
         x, depth, rig = self.prepare(frame)
         t1 = time.perf_counter()
-        cfg = self.config
-        pred = self.model.predict(
-            x, imgsz=self.imgsz, conf=cfg.conf, iou=cfg.iou, device=cfg.device, verbose=False
-        )[0]
+        pred = self.method.predict(self.model, x, self.imgsz)
         t2 = time.perf_counter()
         fid = frame_id if frame_id is not None else getattr(frame, "frame_id", "")
         result = self.postprocess(pred, depth, rig, x.shape[1], x.shape[0], fid)
@@ -247,87 +233,94 @@ class HarvestPerception:
         if rig is None and depth_mm is not None and not self._warned_no_rig:
             self._warned_no_rig = True
             warnings.warn(f"HarvestPerception: {NO_RIG_MESSAGE}", NoRigWarning, stacklevel=3)
-        cfg = self.config
-        boxes = pred.boxes
-        n = 0 if boxes is None else len(boxes)
-        frame_fields = dict(
-            names=self.names,
-            pickable_ids=self.pickable_ids,
-            frame_id=frame_id,
-            model=self.model_name,
-            image_size=(width, height),
-        )
-        if n == 0:
-            res = HarvestResult.empty(**frame_fields)
-            res.timings_ms = {"post": (time.perf_counter() - t0) * 1e3, "3d": 0.0}
-            return res
-        xyxy = boxes.xyxy.cpu().numpy().astype(np.float32)
-        cls = boxes.cls.cpu().numpy().astype(np.int64)
-        conf = boxes.conf.cpu().numpy().astype(np.float32)
-        pick = np.isin(cls, self.pickable_ids)
-        pick_xy = np.full((n, 2), np.nan, np.float32)
-        pick_conf = np.full(n, np.nan, np.float32)
-        kps = getattr(pred, "keypoints", None)
-        if kps is not None and kps.xy is not None and kps.xy.shape[1] > 0:
-            kxy = kps.xy[:, 0].cpu().numpy()
-            kc = kps.conf[:, 0].cpu().numpy() if kps.conf is not None else np.ones(n)
-            has = pick & (kc >= cfg.keypoint_conf)
-            pick_xy[has] = kxy[has]
-            pick_conf[has] = kc[has]
+        out = self.method.postprocess(pred)
+        if out.points_xy.shape[1] != len(self.point_names):
+            raise ShapeError(
+                f"method {self.method.name!r} returned {out.points_xy.shape[1]} points per "
+                f"target, but declares {len(self.point_names)} ({self.point_names})"
+            )
         t1 = time.perf_counter()
+        return self._spatial(out, depth_mm, rig, width, height, frame_id, t0, t1)
 
-        depth_m = np.full(n, np.nan, np.float32)
-        xyz = np.full((n, 3), np.nan)
+    def _spatial(
+        self,
+        out: MethodOutput,
+        depth_mm: np.ndarray | None,
+        rig: CameraRig | None,
+        width: int,
+        height: int,
+        frame_id: str,
+        t0: float,
+        t1: float,
+    ) -> HarvestResult:
+        """Stage 4, the same for every method (see the module docstring)."""
+        cfg = self.config
+        n, p = out.points_xy.shape[:2]
+        k = self._primary
+        xy = out.points_xy
+        has = np.isfinite(xy[..., 0])  # (N, P)
+        depth = np.full((n, p), np.nan, np.float32)
+        xyz = np.full((n, p, 3), np.nan)
         if depth_mm is not None:
-            w = cfg.depth_window_px
-            for i in range(n):  # N targets per frame (a handful), not pixels
-                if np.isfinite(pick_xy[i, 0]):
-                    u, v = pick_xy[i] - 0.5  # corner-origin -> pixel-centre coordinates
-                    z = float("nan")
-                    # A thin stalk often has no reading at all (ToF edge and flying-pixel
-                    # dropout, background beyond range): widen the window up to 4x first.
-                    for r in (w, 2 * w, 4 * w)[: cfg.depth_window_growth]:
-                        win = [u - r, v - r, u + r + 1, v + r + 1]
-                        if cfg.surface_margin_mm is None:
-                            z = box_depth(depth_mm, win, cfg.depth_percentile, near_mm=1)
-                        else:
-                            z = surface_depth(
-                                depth_mm, win, cfg.depth_percentile, cfg.surface_margin_mm
-                            )
-                        if np.isfinite(z):
-                            break
-                else:
-                    z = box_depth(depth_mm, xyxy[i], cfg.box_depth_percentile, near_mm=1)
-                depth_m[i] = z / 1000.0
+            for i in range(n):  # a handful of targets and points per frame, not pixels
+                for j in np.flatnonzero(has[i]):
+                    depth[i, j] = point_depth_m(depth_mm, xy[i, j], cfg)
+                if not has[i, k]:  # no primary point: the box depth, for the distance filter
+                    depth[i, k] = box_depth_m(depth_mm, out.xyxy[i], cfg)
             if rig is not None:
-                ok = np.isfinite(pick_xy[:, 0]) & np.isfinite(depth_m)
+                ok = has & np.isfinite(depth)
                 if ok.any():
-                    xyz[ok] = back_project(pick_xy[ok] - 0.5, depth_m[ok], rig.color)
-        z_mm = depth_m * 1000.0
+                    xyz[ok] = back_project(xy[ok] - 0.5, depth[ok], rig.color)
+        pick = np.isin(out.class_id, self.pickable_ids)
+        z_mm = depth[:, k] * 1000.0 if n else np.zeros(0)
         out_of_range = np.isfinite(z_mm) & ((z_mm < cfg.near_mm) | (z_mm > cfg.far_mm))
-        keep = ~out_of_range & ~_duplicates(xyz, conf, pick, cfg.merge_radius_mm)
+        keep = ~out_of_range & ~duplicates(xyz[:, k], out.confidence, pick, cfg.merge_radius_mm)
         xyz_base = np.full_like(xyz, np.nan)
-        good = np.isfinite(xyz[:, 0])
-        if good.any():
-            xyz_base[good] = transform_points(self.T_base_camera, xyz[good])
-        dist = np.linalg.norm(xyz, axis=1).astype(np.float32)
+        finite = np.isfinite(xyz[..., 0])
+        if finite.any():
+            xyz_base[finite] = transform_points(self.T_base_camera, xyz[finite])
+        dist = np.linalg.norm(xyz[:, k], axis=1).astype(np.float32)
         sel = np.flatnonzero(keep)
+        good = finite[:, k]
         order = order_targets(
-            (pick & good)[sel], xyz[sel], xyz_base[sel], pick_xy[sel], cfg.ordering
+            (pick & good)[sel], xyz[sel, k], xyz_base[sel, k], xy[sel, k], cfg.ordering
         )
         t2 = time.perf_counter()
+        kept = out.select(keep)
         return HarvestResult(
-            cls[sel],
-            conf[sel],
-            xyxy[sel],
-            pick_xy[sel],
-            pick_conf[sel],
-            depth_m[sel],
+            kept.class_id,
+            kept.confidence,
+            kept.xyxy,
+            kept.points_xy,
+            kept.points_conf,
+            depth[sel],
             xyz[sel],
             xyz_base[sel],
             dist[sel],
             order,
+            point_names=self.point_names,
+            primary_point=self.method.primary_point,
+            attributes=kept.attributes,
+            names=self.names,
+            pickable_ids=self.pickable_ids,
+            frame_id=frame_id,
+            model=self.model_name,
+            method=self.method.name,
+            image_size=(width, height),
+            counts=kept.counts,
+            clusters=_remap_clusters(kept.clusters, sel),
             dropped_out_of_range=int(out_of_range.sum()),
             timings_ms={"post": (t1 - t0) * 1e3, "3d": (t2 - t1) * 1e3},
-            **frame_fields,
         )
+
+
+def _remap_clusters(clusters: list[dict[str, Any]], sel: np.ndarray) -> list[dict[str, Any]]:
+    """Clusters over detection indices -> over the kept targets' indices (dropped ones leave)."""
+    if not clusters:
+        return []
+    new_index = {int(old): new for new, old in enumerate(sel)}
+    out = []
+    for c in clusters:
+        members = [new_index[m] for m in c.get("members", []) if m in new_index]
+        out.append({**c, "members": members})
+    return out

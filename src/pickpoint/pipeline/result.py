@@ -1,192 +1,163 @@
-"""``HarvestResult``: what the perception stack tells the robot about one frame.
+"""``HarvestResult``: what the perception stack tells the robot about one frame (schema v2).
 
 Modelled on ``supervision.KeyPoints`` / ``Detections``: one dataclass of typed, per-target NumPy
-arrays, validated in ``__post_init__``, with adapters as class methods and a versioned JSON form.
+arrays, validated in ``__post_init__``, with adapters as class methods and a versioned JSON form
+(:mod:`pickpoint.pipeline.result_json`, JSON Schema ``pickpoint/pipeline/schemas/
+harvest_result-2.json``, :func:`json_schema`).
+
+One result type carries what all four methods output: per target a class, a confidence, a box
+and a set of *named points* (``cut`` for seed 000, ``grasp_1..3`` for seed 001's bisector grasp
+points, ``branch`` for seed 003, ...), each with its pixel, confidence, depth and 3D position;
+optional per-target *attributes* with units (:data:`ATTRIBUTE_UNITS`); per frame the counts
+(e.g. unripe fruit for yield, seed 001), clusters (seed 003), targets dropped by the working-
+distance filter and stage timings.
 
 Conventions: image coordinates are continuous pixels with the origin at the top-left *corner*
 of the image (as Ultralytics, COCO and supervision use; the centre of pixel (i, j) is
 (i + 0.5, j + 0.5)); 3D points in metres; the camera optical frame has x right, y down,
-z forward; ``xyz_base`` is ``T_base_camera @ xyz_camera``.
+z forward; ``points_xyz_base`` is ``T_base_camera @ points_xyz_camera``. NaN means "missing"
+in every float field and is written ``null`` in JSON.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from pickpoint.errors import FileFormatError, ShapeError
+from pickpoint.errors import PickpointError, ShapeError
+from pickpoint.pipeline import _result_checks as chk
+from pickpoint.pipeline._result_checks import ATTRIBUTE_UNITS, EXTENSION_PREFIX
+from pickpoint.pipeline.schemas import json_schema
 
-__all__ = ["SCHEMA", "HarvestResult"]
+__all__ = [
+    "ATTRIBUTE_UNITS",
+    "EXTENSION_PREFIX",
+    "SCHEMA",
+    "SCHEMA_V1",
+    "HarvestResult",
+    "UnknownPointError",
+    "json_schema",
+]
 
-#: JSON schema identifier; bump the number on any incompatible change.
-SCHEMA = "pickpoint.harvest_result/1"
-
-_FIELDS: dict[str, tuple[tuple[int, ...], Any]] = {
-    "class_id": ((), np.int64),
-    "confidence": ((), np.float32),
-    "xyxy": ((4,), np.float32),
-    "pick_xy": ((2,), np.float32),
-    "pick_confidence": ((), np.float32),
-    "depth_m": ((), np.float32),
-    "xyz_camera": ((3,), np.float64),
-    "xyz_base": ((3,), np.float64),
-    "distance_m": ((), np.float32),
-    "order": ((), np.int64),
-}
-
-
-def _empty(tail: tuple[int, ...], dtype) -> np.ndarray:
-    return np.zeros((0, *tail), dtype=dtype)
+#: JSON schema identifier written by :meth:`HarvestResult.to_dict`; bump the number on any
+#: incompatible change (and keep reading the older ones, migrated).
+SCHEMA = "pickpoint.harvest_result/2"
+#: The one-picking-point layout of the first release; :meth:`HarvestResult.from_dict` migrates it.
+SCHEMA_V1 = "pickpoint.harvest_result/1"
 
 
-_INT_MAX = 2**31 - 1  # class ids, harvest ranks, sizes: anything larger is not a real value
-_F32_MAX = float(np.finfo(np.float32).max)
+class UnknownPointError(PickpointError, KeyError):
+    """:meth:`HarvestResult.point` was asked for a name that is not in ``point_names``."""
 
-
-def _finite_or_none(v: Any) -> float | None:
-    f = float(v)
-    return f if np.isfinite(f) else None
-
-
-def _finite_list(a: np.ndarray) -> list[float | None]:
-    return [_finite_or_none(v) for v in np.asarray(a, dtype=np.float64).ravel()]
-
-
-def _show(value: Any, limit: int = 60) -> str:
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _bad(where: str, expected: str, got: Any) -> FileFormatError:
-    return FileFormatError(
-        f"harvest result: {where} must be {expected}, got {_show(got)} ({type(got).__name__})"
-    )
-
-
-def _require(data: dict[str, Any], key: str) -> Any:
-    if key not in data:
-        raise FileFormatError(f"harvest result: missing field {key!r}")
-    return data[key]
-
-
-def _refuse_constant(token: str) -> Any:
-    raise ValueError(f"non-standard JSON constant {token} (non-finite numbers are written null)")
-
-
-def _read_int(v: Any, where: str, lo: int = -1) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= _INT_MAX:
-        raise _bad(where, f"an integer in [{lo}, {_INT_MAX}]", v)
-    return int(v)
-
-
-def _read_float(v: Any, where: str, f32: bool) -> float:
-    """A finite number, or ``None`` -> NaN (how :meth:`HarvestResult.to_dict` writes NaN)."""
-    if v is None:
-        return float("nan")
-    if not isinstance(v, bool) and isinstance(v, int | float):
-        try:
-            f = float(v)
-        except OverflowError:
-            f = float("inf")
-        if np.isfinite(f) and (not f32 or abs(f) <= _F32_MAX):
-            return f
-    expected = "a finite number or null" + (" (float32 range)" if f32 else "")
-    raise _bad(where, expected, v)
-
-
-def _read_field(v: Any, where: str, tail: tuple[int, ...], dtype: Any) -> Any:
-    """One target field of :data:`_FIELDS`: an integer, a number or a list of ``tail[0]``."""
-    if dtype is np.int64:
-        return _read_int(v, where, 0 if where.endswith("class_id") else -1)
-    f32 = dtype is np.float32
-    if not tail:
-        return _read_float(v, where, f32)
-    if not isinstance(v, list) or len(v) != tail[0]:
-        raise _bad(where, f"a list of {tail[0]} numbers (null for missing)", v)
-    return [_read_float(x, f"{where}[{k}]", f32) for k, x in enumerate(v)]
-
-
-def _read_names(names: Any) -> dict[int, str]:
-    """``names``: a mapping of class id (an integer, or its decimal text as JSON keys are)
-    to class name."""
-    if not isinstance(names, dict):
-        raise _bad("names", "a mapping of class id to class name", names)
-    out: dict[int, str] = {}
-    for k, v in names.items():
-        key = k
-        if isinstance(k, str) and k.isascii() and k.isdigit():
-            key = int(k)
-        key = _read_int(key, f"names key {k!r}", 0)
-        if not isinstance(v, str):
-            raise _bad(f"names[{k!r}]", "a class name (text)", v)
-        if key in out:
-            raise FileFormatError(f"harvest result: class id {key} appears twice in names")
-        out[key] = v
-    return out
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
 
 
 @dataclass
 class HarvestResult:
-    """Harvest targets found in one frame.
+    """Harvest targets found in one frame: N targets, each with the same P named points.
 
-    Per-target arrays (N targets):
+    Per-target arrays:
         class_id: (N,) int64 model class ids; ``names`` maps them to text.
-        confidence: (N,) float32 detection confidence.
+        confidence: (N,) float32 detection confidence in [0, 1].
         xyxy: (N, 4) float32 box, pixels.
-        pick_xy: (N, 2) float32 picking point, pixels; NaN for targets without one
-            (non-pickable bunches, seed 000 §2.1.3).
-        pick_confidence: (N,) float32 keypoint confidence (NaN without a point).
-        depth_m: (N,) float32 robust depth (seed 002 §2.2.4): near the picking point for
-            pickable targets, of the box for the others; NaN without valid depth.
-        xyz_camera: (N, 3) float64 picking point in the camera optical frame, metres (NaN).
-        xyz_base: (N, 3) float64 the same point in the robot base frame, metres (NaN).
-        distance_m: (N,) float32 camera-to-point distance, metres (NaN).
-        order: (N,) int64 harvest order 0, 1, ... among pickable targets with a 3D point;
-            -1 for all others.
+        points_xy: (N, P, 2) float32 point ``k`` of each target, pixels; NaN where the target
+            has no such point (e.g. non-pickable bunches have no cut point, seed 000 §2.1.3).
+        points_conf: (N, P) float32 keypoint confidence in [0, 1]; NaN where missing.
+        points_depth_m: (N, P) float32 robust depth at each point (seed 002 §2.2.4), metres;
+            NaN without a valid reading. The primary column may hold the depth of the target's
+            box where the point itself is missing (StarBL, as the v1 ``depth_m``).
+        points_xyz_camera: (N, P, 3) float64 each point in the camera optical frame, metres.
+        points_xyz_base: (N, P, 3) float64 the same points in the robot base frame, metres.
+        distance_m: (N,) float32 camera-to-primary-point distance, metres (NaN).
+        order: (N,) int64 harvest order 0, 1, ..., k-1 among the ordered targets; -1 for all
+            others.
+
+    Points and attributes:
+        point_names: the P point names (unique; letters, digits and ``_``, starting with a
+            letter), e.g. ``("cut",)`` for seed 000 or ``("cut", "grasp_1", "grasp_2",
+            "grasp_3")``. primary_point: the point that ``distance_m``, ``order`` and the
+            v1 properties (``pick_xy``, ``xyz_camera``, ...) refer to.
+        attributes: name -> (N,) array (``x_`` extensions also (N, k)); the names, units and
+            value ranges are those of :data:`ATTRIBUTE_UNITS` (``ripeness`` and ``cluster_id``
+            int64 with -1 for none, ``diameter_m`` / ``gripper_opening_m`` / ``pickable_score``
+            float32 with NaN for none, ``mask_rle`` an object array of COCO RLE dicts or
+            ``None``). Any other name must start with ``x_`` (a user extension: int64 or
+            float64, no declared unit); others are refused, so that a typo such as
+            ``diameter`` for ``diameter_m`` fails loudly instead of travelling without a unit.
+        ripeness_names: names of the ripeness stages, index = ``ripeness`` value (optional).
 
     Frame-level:
-        frame_id, model: identifiers; names: class id -> name; pickable_ids: which class ids
-        are pickable; dropped_out_of_range: targets removed by the working-distance filter;
-        image_size: (width, height); timings_ms: stage -> milliseconds.
+        names: class id -> name (when non-empty every ``class_id`` must be a key);
+        pickable_ids: class ids that are pickable; frame_id, model, method (``starbl``,
+        ``tmppd``, ``ctd``, ``scm`` or a registered method); image_size: (width, height);
+        counts: name -> count for the frame (e.g. ``{"unripe": 3}``, seed 001 yield);
+        clusters: ``[{"id": int, "members": [target indices], "xyz_base": [x, y, z]
+        (optional), "xyz_camera": [x, y, z] (optional)}]`` (seed 003); when the
+        ``cluster_id`` attribute is present it must agree with ``clusters``;
+        dropped_out_of_range: targets removed by the working-distance filter;
+        timings_ms: stage -> milliseconds.
+
+    Raises:
+        ShapeError: arrays of the wrong shape or row count, or values out of range, naming the
+            field and the target index (and point name).
 
     Example:
         >>> r = HarvestResult.empty(names={0: "pickable", 1: "non-pickable"})
-        >>> len(r), r.to_dict()["schema"]
-        (0, 'pickpoint.harvest_result/1')
+        >>> len(r), r.to_dict()["schema"], r.pick_xy.shape
+        (0, 'pickpoint.harvest_result/2', (0, 2))
+        >>> nan = float("nan")
+        >>> r = HarvestResult(
+        ...     class_id=[0], confidence=[0.9], xyxy=[[10, 10, 50, 80]],
+        ...     points_xy=[[[30, 12], [nan, nan]]], points_conf=[[0.95, nan]],
+        ...     points_depth_m=[[0.55, nan]], points_xyz_camera=[[[0.1, -0.2, 0.55], [nan] * 3]],
+        ...     points_xyz_base=[[[0.5, 0.1, 1.0], [nan] * 3]], distance_m=[0.59], order=[0],
+        ...     point_names=("cut", "grasp_1"), attributes={"diameter_m": [0.021]},
+        ...     names={0: "pickable"})
+        >>> r.pick_xy.tolist(), r.point("grasp_1")["xy"].tolist()
+        ([[30.0, 12.0]], [[nan, nan]])
     """
 
     class_id: np.ndarray
     confidence: np.ndarray
     xyxy: np.ndarray
-    pick_xy: np.ndarray
-    pick_confidence: np.ndarray
-    depth_m: np.ndarray
-    xyz_camera: np.ndarray
-    xyz_base: np.ndarray
+    points_xy: np.ndarray
+    points_conf: np.ndarray
+    points_depth_m: np.ndarray
+    points_xyz_camera: np.ndarray
+    points_xyz_base: np.ndarray
     distance_m: np.ndarray
     order: np.ndarray
+    point_names: tuple[str, ...] = ("cut",)
+    primary_point: str = "cut"
+    attributes: dict[str, np.ndarray] = field(default_factory=dict)
     names: dict[int, str] = field(default_factory=dict)
     pickable_ids: tuple[int, ...] = (0,)
     frame_id: str = ""
     model: str = ""
+    method: str = "starbl"
     image_size: tuple[int, int] = (0, 0)
+    counts: dict[str, int] = field(default_factory=dict)
+    clusters: list[dict[str, Any]] = field(default_factory=list)
     dropped_out_of_range: int = 0
     timings_ms: dict[str, float] = field(default_factory=dict)
+    ripeness_names: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        self.point_names = chk.point_names(self.point_names)
+        if not isinstance(self.primary_point, str) or self.primary_point not in self.point_names:
+            raise ShapeError(
+                f"HarvestResult.primary_point {self.primary_point!r} is not one of point_names "
+                f"{list(self.point_names)}"
+            )
+        p = len(self.point_names)
         n = None
-        for name, (tail, dtype) in _FIELDS.items():
-            arr = np.asarray(getattr(self, name), dtype=dtype)
-            if arr.size == 0:
-                arr = arr.reshape((0, *tail))
-            if arr.shape[1:] != tail:
-                raise ShapeError(
-                    f"HarvestResult.{name} must have shape (N, *{tail}), got {arr.shape}"
-                )
+        for name, (tail, dtype) in chk.ARRAY_FIELDS.items():
+            tail = (p, *tail[1:]) if tail[:1] == (-1,) else tail
+            arr = chk.array(name, getattr(self, name), dtype, tail)
             if n is None:
                 n = arr.shape[0]
             elif arr.shape[0] != n:
@@ -194,21 +165,140 @@ class HarvestResult:
                     f"HarvestResult.{name} has {arr.shape[0]} rows, expected {n} (class_id)"
                 )
             setattr(self, name, arr)
-        self.names = {int(k): str(v) for k, v in self.names.items()}
-        self.pickable_ids = tuple(int(c) for c in self.pickable_ids)
-        self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
-        ordered = np.sort(self.order[self.order >= 0])
-        if not np.array_equal(ordered, np.arange(ordered.size)):
-            raise ShapeError(f"HarvestResult.order must number targets 0..k-1, got {self.order}")
+        for attr in ("frame_id", "model", "method"):
+            if not isinstance(getattr(self, attr), str):
+                raise ShapeError(
+                    f"HarvestResult.{attr} must be a string, got {chk.show(getattr(self, attr))}"
+                )
+        self.names = chk.class_names(self.names)
+        self.pickable_ids = tuple(
+            chk.integer(f"pickable_ids[{k}]", c, 0) for k, c in enumerate(self.pickable_ids)
+        )
+        if len(self.image_size) != 2:
+            raise ShapeError(f"HarvestResult.image_size must be (width, height), got "
+                             f"{chk.show(self.image_size)}")  # fmt: skip
+        self.image_size = (chk.integer("image_size[0]", self.image_size[0], 0),
+                           chk.integer("image_size[1]", self.image_size[1], 0))  # fmt: skip
+        self.dropped_out_of_range = chk.integer(
+            "dropped_out_of_range", self.dropped_out_of_range, 0
+        )
+        self.counts = chk.counts(self.counts)
+        self.timings_ms = chk.timings(self.timings_ms)
+        self.ripeness_names = chk.text_tuple("ripeness_names", self.ripeness_names)
+        chk.target_values(self)
+        self.attributes = chk.attributes(self.attributes, n, self.ripeness_names, self.image_size)
+        self.clusters = chk.clusters(self.clusters, n, self.attributes.get("cluster_id"))
 
     def __len__(self) -> int:
         return int(self.class_id.shape[0])
 
+    # ---- construction ---------------------------------------------------------------------
     @classmethod
-    def empty(cls, **frame_fields: Any) -> HarvestResult:
-        """A result with no targets (a valid answer, not an error)."""
-        arrays = {name: _empty(tail, dtype) for name, (tail, dtype) in _FIELDS.items()}
-        return cls(**arrays, **frame_fields)
+    def empty(
+        cls, point_names: tuple[str, ...] = ("cut",), primary_point: str = "cut", **frame_fields
+    ) -> HarvestResult:
+        """A result with no targets (a valid answer, not an error).
+
+        Example:
+            >>> HarvestResult.empty(("cut", "grasp_1")).points_xy.shape
+            (0, 2, 2)
+        """
+        p = len(tuple(point_names))
+        arrays = {
+            name: np.zeros((0, *((p, *tail[1:]) if tail[:1] == (-1,) else tail)), dtype)
+            for name, (tail, dtype) in chk.ARRAY_FIELDS.items()
+        }
+        return cls(**arrays, point_names=point_names, primary_point=primary_point, **frame_fields)
+
+    @classmethod
+    def from_single_point(
+        cls,
+        class_id: Any,
+        confidence: Any,
+        xyxy: Any,
+        pick_xy: Any,
+        pick_confidence: Any,
+        depth_m: Any,
+        xyz_camera: Any,
+        xyz_base: Any,
+        distance_m: Any,
+        order: Any,
+        point_name: str = "cut",
+        **frame_fields: Any,
+    ) -> HarvestResult:
+        """A one-point result from the v1 columns (``pick_xy`` (N, 2), ``pick_confidence``
+        (N,), ``depth_m`` (N,), ``xyz_camera`` / ``xyz_base`` (N, 3)); the point is called
+        ``point_name`` and is the primary point.
+
+        Example:
+            >>> r = HarvestResult.from_single_point([0], [0.9], [[0, 0, 9, 9]], [[4, 1]], [0.8],
+            ...     [0.5], [[0, 0, 0.5]], [[0, 0, 0.5]], [0.5], [0])
+            >>> r.point_names, r.points_xy.shape
+            (('cut',), (1, 1, 2))
+        """
+        return cls(
+            class_id, confidence, xyxy,
+            chk.add_point_axis(pick_xy, 2), chk.add_point_axis(pick_confidence, 0),
+            chk.add_point_axis(depth_m, 0), chk.add_point_axis(xyz_camera, 3),
+            chk.add_point_axis(xyz_base, 3), distance_m, order,
+            point_names=(point_name,), primary_point=point_name, **frame_fields,
+        )  # fmt: skip
+
+    # ---- views ----------------------------------------------------------------------------
+    @property
+    def primary_index(self) -> int:
+        """Index of :attr:`primary_point` in :attr:`point_names`."""
+        return self.point_names.index(self.primary_point)
+
+    def _column(self, arr: np.ndarray, k: int) -> np.ndarray:
+        view = arr[:, k]
+        view.flags.writeable = False
+        return view
+
+    def point(self, name: str) -> dict[str, np.ndarray]:
+        """The arrays of one named point (read-only views): ``xy`` (N, 2), ``confidence``
+        (N,), ``depth_m`` (N,), ``xyz_camera`` (N, 3), ``xyz_base`` (N, 3).
+
+        Raises:
+            UnknownPointError: ``name`` is not one of :attr:`point_names`.
+        """
+        if name not in self.point_names:
+            raise UnknownPointError(
+                f"HarvestResult has no point {name!r}; its points are {list(self.point_names)}"
+            )
+        k = self.point_names.index(name)
+        return {
+            "xy": self._column(self.points_xy, k),
+            "confidence": self._column(self.points_conf, k),
+            "depth_m": self._column(self.points_depth_m, k),
+            "xyz_camera": self._column(self.points_xyz_camera, k),
+            "xyz_base": self._column(self.points_xyz_base, k),
+        }
+
+    @property
+    def pick_xy(self) -> np.ndarray:
+        """(N, 2) float32 pixels of the primary point (read-only view; v1 ``pick_xy``)."""
+        return self._column(self.points_xy, self.primary_index)
+
+    @property
+    def pick_confidence(self) -> np.ndarray:
+        """(N,) float32 confidence of the primary point (read-only view)."""
+        return self._column(self.points_conf, self.primary_index)
+
+    @property
+    def depth_m(self) -> np.ndarray:
+        """(N,) float32 robust depth of the primary point, metres (read-only view)."""
+        return self._column(self.points_depth_m, self.primary_index)
+
+    @property
+    def xyz_camera(self) -> np.ndarray:
+        """(N, 3) float64 primary point in the camera optical frame, metres (read-only view)."""
+        return self._column(self.points_xyz_camera, self.primary_index)
+
+    @property
+    def xyz_base(self) -> np.ndarray:
+        """(N, 3) float64 primary point in the robot base frame, metres (read-only view)."""
+        return self._column(self.points_xyz_base, self.primary_index)
 
     @property
     def pickable(self) -> np.ndarray:
@@ -226,171 +316,63 @@ class HarvestResult:
 
     # ---- JSON ---------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict; every non-finite number (NaN, inf) becomes ``null``, so the
-        document is strict JSON (no ``NaN`` / ``Infinity`` tokens)."""
-        targets = []
-        names = self.class_names()
-        for i in range(len(self)):
-            targets.append(
-                {
-                    "class_id": int(self.class_id[i]),
-                    "class_name": names[i],
-                    "pickable": bool(self.pickable[i]),
-                    "confidence": _finite_or_none(self.confidence[i]),
-                    "xyxy": _finite_list(self.xyxy[i]),
-                    "pick_xy": _finite_list(self.pick_xy[i]),
-                    "pick_confidence": _finite_or_none(self.pick_confidence[i]),
-                    "depth_m": _finite_or_none(self.depth_m[i]),
-                    "xyz_camera": _finite_list(self.xyz_camera[i]),
-                    "xyz_base": _finite_list(self.xyz_base[i]),
-                    "distance_m": _finite_or_none(self.distance_m[i]),
-                    "order": int(self.order[i]),
-                }
-            )
-        return {
-            "schema": SCHEMA,
-            "frame_id": self.frame_id,
-            "model": self.model,
-            "image_size": list(self.image_size),
-            "names": {str(k): v for k, v in self.names.items()},
-            "pickable_ids": list(self.pickable_ids),
-            "dropped_out_of_range": int(self.dropped_out_of_range),
-            "timings_ms": {k: _finite_or_none(v) for k, v in self.timings_ms.items()},
-            "conventions": {
-                "xy": "pixels, origin at the image's top-left corner",
-                "xyz": "metres; camera optical frame x right, y down, z forward",
-            },
-            "targets": targets,
-        }
+        """The ``pickpoint.harvest_result/2`` document (see :mod:`.result_json`); every
+        non-finite number (NaN, inf) becomes ``null``, so the document is strict JSON."""
+        from pickpoint.pipeline import result_json
+
+        return result_json.to_dict(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> HarvestResult:
-        """Inverse of :meth:`to_dict`, validating the document on the way.
+        """Inverse of :meth:`to_dict`, validating the document on the way; also reads
+        ``pickpoint.harvest_result/1`` documents (migrated: the picking point becomes point
+        ``cut``, method ``starbl``). Other schema versions and every defect are refused with a
+        :class:`~pickpoint.errors.FileFormatError` naming the field and target index (see
+        :func:`pickpoint.pipeline.result_json.from_dict`)."""
+        from pickpoint.pipeline import result_json
 
-        Refuses other schema versions, missing or wrong-typed fields, class ids that are not
-        integers or not keys of ``names``, and a harvest ``order`` that is not 0..k-1, with a
-        :class:`FileFormatError` naming the field (and the target index). Required: ``schema``,
-        ``names``, ``pickable_ids``, ``image_size`` and ``targets`` with every per-target field
-        (``class_name`` and ``pickable``, derived, are checked when present); optional:
-        ``frame_id``, ``model``, ``dropped_out_of_range``, ``timings_ms``. ``null`` stands for
-        NaN in float fields.
-        """
-        if not isinstance(data, dict) or data.get("schema") != SCHEMA:
-            got = data.get("schema") if isinstance(data, dict) else type(data).__name__
-            raise FileFormatError(f"not a {SCHEMA} document (schema: {_show(got)})")
-        names = _read_names(_require(data, "names"))
-        targets = _require(data, "targets")
-        if not isinstance(targets, list):
-            raise _bad("targets", "a list of targets", targets)
-        n = len(targets)
-        cols: dict[str, list] = {name: [] for name in _FIELDS}
-        for i, t in enumerate(targets):
-            where = f"targets[{i}]"
-            if not isinstance(t, dict):
-                raise _bad(where, "a mapping of target fields", t)
-            for name, (tail, dtype) in _FIELDS.items():
-                if name not in t:
-                    raise FileFormatError(f"harvest result: {where} has no field {name!r}")
-                cols[name].append(_read_field(t[name], f"{where}.{name}", tail, dtype))
-            cid = cols["class_id"][-1]
-            if cid not in names:
-                raise FileFormatError(
-                    f"harvest result: {where}.class_id {cid} is not a key of names "
-                    f"({sorted(names)})"
-                )
-            if "class_name" in t and t["class_name"] != names[cid]:
-                raise _bad(f"{where}.class_name", f"{names[cid]!r} (names[{cid}])", t["class_name"])
-        order = [o for o in cols["order"] if o >= 0]
-        if sorted(order) != list(range(len(order))):
-            raise FileFormatError(
-                "harvest result: targets[*].order must number the ordered targets 0..k-1 "
-                f"(-1 for the others), got {_show(cols['order'])}"
-            )
-        arrays = {
-            name: np.asarray(cols[name], dtype=dtype).reshape((n, *tail))
-            if n
-            else _empty(tail, dtype)
-            for name, (tail, dtype) in _FIELDS.items()
-        }
-        pickable_ids = _require(data, "pickable_ids")
-        if not isinstance(pickable_ids, list):
-            raise _bad("pickable_ids", "a list of class ids", pickable_ids)
-        pickable_ids = [_read_int(v, f"pickable_ids[{k}]", 0) for k, v in enumerate(pickable_ids)]
-        size = _require(data, "image_size")
-        if not isinstance(size, list) or len(size) != 2:
-            raise _bad("image_size", "[width, height]", size)
-        size = [_read_int(v, f"image_size[{k}]", 0) for k, v in enumerate(size)]
-        for key in ("frame_id", "model"):
-            if not isinstance(data.get(key, ""), str):
-                raise _bad(key, "a string", data[key])
-        timings = data.get("timings_ms", {})
-        if not isinstance(timings, dict):
-            raise _bad("timings_ms", "a mapping of stage: milliseconds", timings)
-        timings = {k: _read_float(v, f"timings_ms[{k!r}]", False) for k, v in timings.items()}
-        result = cls(
-            **arrays,
-            names=names,
-            pickable_ids=tuple(pickable_ids),
-            frame_id=data.get("frame_id", ""),
-            model=data.get("model", ""),
-            image_size=(size[0], size[1]),
-            dropped_out_of_range=_read_int(data.get("dropped_out_of_range", 0),
-                                           "dropped_out_of_range", 0),
-            timings_ms=timings,
-        )  # fmt: skip
-        for i, t in enumerate(targets):
-            if "pickable" in t and t["pickable"] is not bool(result.pickable[i]):
-                raise _bad(
-                    f"targets[{i}].pickable",
-                    f"{bool(result.pickable[i])} (class {cols['class_id'][i]} and pickable_ids "
-                    f"{list(result.pickable_ids)})",
-                    t["pickable"],
-                )
-        return result
+        return result_json.from_dict(cls, data)
 
     def to_json(self, path: str | Path | None = None, indent: int | None = 2) -> str:
         """The :meth:`to_dict` document as strict JSON text (written to ``path`` if given)."""
-        text = json.dumps(self.to_dict(), indent=indent, allow_nan=False)
-        if path is not None:
-            Path(path).write_text(text)
-        return text
+        from pickpoint.pipeline import result_json
+
+        return result_json.to_json(self, path, indent)
 
     @classmethod
     def from_json(cls, text_or_path: str | Path) -> HarvestResult:
         """Read a result from JSON text (a ``str`` starting with ``{``) or a file path.
 
         Non-standard JSON (``NaN``, ``Infinity``) and every defect :meth:`from_dict` refuses
-        raise :class:`FileFormatError` naming the file.
+        raise :class:`~pickpoint.errors.FileFormatError` naming the file.
         """
-        is_text = isinstance(text_or_path, str) and text_or_path.lstrip()[:1] in ("{", "[")
-        p = None if is_text else Path(text_or_path)
-        where = str(p) if p is not None else "JSON text"
-        try:
-            text = p.read_text(encoding="utf-8") if p is not None else str(text_or_path)
-            data = json.loads(text, parse_constant=_refuse_constant)
-        except (OSError, ValueError, RecursionError) as exc:
-            raise FileFormatError(f"{where}: cannot read harvest result ({exc})") from None
-        try:
-            return cls.from_dict(data)
-        except FileFormatError as exc:
-            raise FileFormatError(f"{where}: {exc}") from None
+        from pickpoint.pipeline import result_json
+
+        return result_json.from_json(cls, text_or_path)
 
     # ---- adapters ------------------------------------------------------------------------
     def to_supervision(self):
-        """``(supervision.Detections, supervision.KeyPoints)``; needs the package supervision."""
+        """``(supervision.Detections, supervision.KeyPoints)``; needs the package supervision.
+
+        The keypoints are all P named points in :attr:`point_names` order: ``xy`` (N, P, 2),
+        ``confidence`` (N, P); NaN where a target has no such point. Numeric attributes go into
+        ``Detections.data`` beside ``class_name`` and ``order``.
+        """
         try:
             import supervision as sv
         except ImportError as exc:  # pragma: no cover - optional dependency
             raise ImportError("to_supervision() needs the optional package 'supervision'") from exc
+        data: dict[str, Any] = {"class_name": np.array(self.class_names()), "order": self.order}
+        data.update({k: v for k, v in self.attributes.items() if v.dtype != object})
         det = sv.Detections(
             xyxy=self.xyxy.astype(np.float32),
             confidence=self.confidence,
             class_id=self.class_id.astype(int),
-            data={"class_name": np.array(self.class_names()), "order": self.order},
+            data=data,
         )
         kp = sv.KeyPoints(
-            xy=self.pick_xy[:, None, :].astype(np.float32),
-            confidence=self.pick_confidence[:, None],
+            xy=self.points_xy.astype(np.float32),
+            confidence=self.points_conf.astype(np.float32),
             class_id=self.class_id.astype(int),
         )
         return det, kp

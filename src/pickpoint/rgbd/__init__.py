@@ -2,9 +2,11 @@
 
 Seed sections implemented here: seed 000 §2.2.1 (depth encoding, 4-channel fusion), seed 002
 §2.2.2 (Lab/depth ROI, patches), §2.2.3 (normal-angle image), §2.2.4 (box depth percentile) and
-§2.2.5 (1) (the 4-channel CTD input). Trust: every user transform is checked by
-``check_rigid_transform``, every image's declared size by ``read_image`` before decoding, and
-4-channel PNGs carry a marker (``is_rgbd_png``).
+§2.2.5 (1) (the 4-channel CTD input). The network input encodings (``rgb``, ``bgrd``,
+``ctd``) live in a registry (:mod:`pickpoint.rgbd.encodings`) that model configs name. Trust:
+every user transform is checked by ``check_rigid_transform``, every image's declared size by
+``read_image`` before decoding, and 4-channel PNGs carry a marker naming their encoding
+(``is_rgbd_png``).
 """
 
 from pickpoint.rgbd.camera import CameraRig, Intrinsics
@@ -21,6 +23,16 @@ from pickpoint.rgbd.encode import (
     rgbd_png_marker,
     to_network_order,
     write_rgbd_png,
+)
+from pickpoint.rgbd.encodings import (
+    Encoding,
+    encoding_names,
+    encoding_of_cfg,
+    encoding_of_model,
+    get_encoding,
+    read_encoded_image,
+    register_encoding,
+    write_encoded_image,
 )
 from pickpoint.rgbd.frame import RGBDFrame, depth_to_mm, read_color, read_depth, write_depth
 from pickpoint.rgbd.geometry import (
@@ -47,6 +59,7 @@ from pickpoint.rgbd.transforms import check_rigid_transform, load_hand_eye
 
 __all__ = [
     "CameraRig",
+    "Encoding",
     "FAR_MM",
     "Intrinsics",
     "LabThresholds",
@@ -63,7 +76,11 @@ __all__ = [
     "depth_mask",
     "depth_to_mm",
     "encode_depth",
+    "encoding_names",
+    "encoding_of_cfg",
+    "encoding_of_model",
     "fuse_rgbd",
+    "get_encoding",
     "image_size",
     "is_rgbd_png",
     "lab_mask",
@@ -77,9 +94,11 @@ __all__ = [
     "project",
     "read_color",
     "read_depth",
+    "read_encoded_image",
     "read_image",
     "read_rgbd_png",
     "register_depth",
+    "register_encoding",
     "rgb_to_lab",
     "rgbd_png_marker",
     "roi_mask",
@@ -88,5 +107,6 @@ __all__ = [
     "to_network_order",
     "transform_points",
     "write_depth",
+    "write_encoded_image",
     "write_rgbd_png",
 ]

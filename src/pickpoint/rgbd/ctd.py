@@ -14,6 +14,11 @@ Channel 3 thus carries all three depth-derived signals of the paper at once: the
 (through the ROI), the colour ROI, and the surface shape of the fruit. ``fourth`` selects the
 alternatives for ablations: ``"normal"`` (unmasked normal angle), ``"mask"`` (ROI as 0/255) or
 ``"depth"`` (the seed 000 depth code).
+
+The ``ctd`` input encoding of :mod:`pickpoint.rgbd.encodings` is this function with its
+defaults (``fourth="masked_normal"``, intrinsics from ``frame.rig``) and the depth range passed
+through: the array holds L, a, b, N in this order, which is also the network order (the PNG it
+is written to stores b, a, L, N as R, G, B, A, because cv2 writes arrays as BGRA).
 """
 
 from __future__ import annotations

@@ -12,11 +12,16 @@ Channel order (docs/decisions.md, "4-channel order"):
 The marker: an RGBA PNG's alpha is usually opacity, not depth. So ``write_rgbd_png`` puts a
 ``tEXt`` chunk with keyword :data:`RGBD_PNG_KEYWORD` (``pickpoint``) right after ``IHDR``,
 holding a small JSON (:func:`rgbd_png_marker`): ``{"rgbd": 1, "channels": "R,G,B,D",
-"depth_code": "linear 1..255, 0 = none", "near_mm": ..., "far_mm": ...}``. Decoders ignore
+"depth_code": "linear 1..255, 0 = none", "near_mm": ..., "far_mm": ..., "encoding": "bgrd"}``.
+``channels`` names what the PNG's R, G, B, A samples hold; ``encoding`` names the network input
+encoding of :mod:`pickpoint.rgbd.encodings` the image is written in (this file's B, G, R, D is
+``bgrd``; other 4-channel encodings such as ``ctd`` use the same marker with their own name).
+A marker without ``encoding`` (written before that field existed) means ``bgrd``. Decoders ignore
 ancillary chunks, so OpenCV (and so Ultralytics) decodes the same pixels. ``read_rgbd_png``
-reads a marked PNG as R, G, B, D; an unmarked one whose fourth channel is constant (an ordinary
-RGBA PNG, alpha 255) is refused; an unmarked one with a varying fourth channel (written before
-the marker existed) is read, with one warning per process.
+reads a marked ``bgrd`` PNG as R, G, B, D and refuses one marked with another encoding; an
+unmarked one whose fourth channel is constant (an ordinary RGBA PNG, alpha 255) is refused; an
+unmarked one with a varying fourth channel (written before the marker existed) is read, with one
+warning per process.
 """
 
 from __future__ import annotations
@@ -47,6 +52,9 @@ __all__ = [
     "read_rgbd_png",
     "is_rgbd_png",
     "rgbd_png_marker",
+    "marker_encoding",
+    "write_marked_png",
+    "read_marked_png",
     "RGBD_PNG_KEYWORD",
     "UnmarkedRGBDWarning",
 ]
@@ -142,15 +150,28 @@ class UnmarkedRGBDWarning(UserWarning):
     """A 4-channel PNG without pickpoint's marker was read as R, G, B, D."""
 
 
-@lru_cache(maxsize=8)
-def _marker_chunk(near_mm: float, far_mm: float) -> bytes:
+#: ``encoding`` of the marker :func:`write_rgbd_png` writes (and of a marker without one).
+BGRD_ENCODING = "bgrd"
+_BGRD_FILE_CHANNELS = "R,G,B,D"
+_BGRD_DEPTH_CODE = "linear 1..255, 0 = none"
+
+
+@lru_cache(maxsize=32)
+def _marker_chunk(
+    near_mm: float,
+    far_mm: float,
+    encoding: str = BGRD_ENCODING,
+    channels: str = _BGRD_FILE_CHANNELS,
+    depth_code: str = _BGRD_DEPTH_CODE,
+) -> bytes:
     """The complete ``tEXt`` chunk (length, type, data, CRC) of the RGB-D marker."""
     info = {
         "rgbd": 1,
-        "channels": "R,G,B,D",
-        "depth_code": "linear 1..255, 0 = none",
+        "channels": channels,
+        "depth_code": depth_code,
         "near_mm": near_mm,
         "far_mm": far_mm,
+        "encoding": encoding,
     }
     data = RGBD_PNG_KEYWORD.encode("latin-1") + b"\0" + json.dumps(info).encode("ascii")
     return (
@@ -159,6 +180,42 @@ def _marker_chunk(near_mm: float, far_mm: float) -> bytes:
         + data
         + struct.pack(">I", zlib.crc32(b"tEXt" + data))
     )
+
+
+def write_marked_png(
+    path: str | Path,
+    network: np.ndarray,
+    near_mm: float = NEAR_MM,
+    far_mm: float = FAR_MM,
+    encoding: str = BGRD_ENCODING,
+    channels: str = _BGRD_FILE_CHANNELS,
+    depth_code: str = _BGRD_DEPTH_CODE,
+) -> Path:
+    """Write an (H, W, 4) uint8 array *in network order* as a marked 4-channel PNG.
+
+    ``cv2.imread(path, IMREAD_UNCHANGED)`` (Ultralytics' reader for more than 3 channels) gives
+    ``network`` back exactly. ``encoding``, ``channels`` (what the PNG's R, G, B, A samples hold)
+    and ``depth_code`` go into the marker. :func:`write_rgbd_png` and
+    :func:`pickpoint.rgbd.encodings.write_encoded_image` are built on this.
+    """
+    path = Path(path)
+    network = _check_rgbd(network)
+    if path.suffix.lower() != ".png":
+        raise FileFormatError(f"{path}: 4-channel images must be written as .png (lossless)")
+    _check_range(near_mm, far_mm)
+    # cv2 stores arrays as BGRA, so B, G, R, D in memory gives R, G, B, A in the file.
+    ok, buf = cv2.imencode(".png", network)
+    if not ok:
+        raise FileFormatError(f"{path}: OpenCV could not encode the image")
+    png = memoryview(buf).cast("B")
+    if bytes(png[:8]) != PNG_SIGNATURE or bytes(png[12:16]) != b"IHDR":
+        raise FileFormatError(f"{path}: OpenCV's PNG does not start with IHDR")
+    marker = _marker_chunk(float(near_mm), float(far_mm), encoding, channels, depth_code)
+    try:
+        path.write_bytes(b"".join((png[:_IHDR_END], marker, png[_IHDR_END:])))
+    except OSError as exc:
+        raise FileFormatError(f"{path}: cannot write ({exc.strerror or exc})") from None
+    return path
 
 
 def write_rgbd_png(
@@ -172,25 +229,13 @@ def write_rgbd_png(
         near_mm, far_mm: the depth range of the code (:func:`encode_depth`), stored in the marker.
 
     The PNG is OpenCV's encoding plus the marker chunk after ``IHDR``; see the module docstring.
+    It is the ``bgrd`` encoding's file (:mod:`pickpoint.rgbd.encodings`).
     """
     path = Path(path)
     rgbd = _check_rgbd(rgbd)
     if path.suffix.lower() != ".png":
         raise FileFormatError(f"{path}: 4-channel images must be written as .png (lossless)")
-    _check_range(near_mm, far_mm)
-    # cv2 stores arrays as BGRA, so B, G, R, D in memory gives R, G, B, A in the file.
-    ok, buf = cv2.imencode(".png", to_network_order(rgbd))
-    if not ok:
-        raise FileFormatError(f"{path}: OpenCV could not encode the image")
-    png = memoryview(buf).cast("B")
-    if bytes(png[:8]) != PNG_SIGNATURE or bytes(png[12:16]) != b"IHDR":
-        raise FileFormatError(f"{path}: OpenCV's PNG does not start with IHDR")
-    marker = _marker_chunk(float(near_mm), float(far_mm))
-    try:
-        path.write_bytes(b"".join((png[:_IHDR_END], marker, png[_IHDR_END:])))
-    except OSError as exc:
-        raise FileFormatError(f"{path}: cannot write ({exc.strerror or exc})") from None
-    return path
+    return write_marked_png(path, to_network_order(rgbd), near_mm, far_mm)
 
 
 def rgbd_png_marker(path: str | Path) -> dict[str, Any] | None:
@@ -227,34 +272,52 @@ def is_rgbd_png(path: str | Path) -> bool:
 _warned_unmarked = False
 
 
-def read_rgbd_png(path: str | Path) -> np.ndarray:
-    """Read a 4-channel PNG written by :func:`write_rgbd_png` -> (H, W, 4) uint8 R, G, B, D.
+def marker_encoding(marker: dict[str, Any] | None) -> str | None:
+    """The encoding a marker names: its ``encoding`` field, ``bgrd`` for a marker from before
+    that field existed, ``None`` for no marker."""
+    if marker is None:
+        return None
+    name = marker.get("encoding", BGRD_ENCODING)
+    return name if isinstance(name, str) else repr(name)
 
-    The declared size is checked before decoding (:mod:`pickpoint.rgbd.images`).
 
-    Raises:
-        FileFormatError: missing, not a PNG, too many pixels, undecodable; or unmarked with a
-            constant fourth channel (an ordinary RGBA PNG: its alpha is not a depth code).
-        ShapeError: not an 8-bit 4-channel PNG.
+def read_marked_png(
+    path: str | Path, encoding: str = BGRD_ENCODING, allow_unmarked: bool = True
+) -> np.ndarray:
+    """Read a 4-channel marked PNG -> (H, W, 4) uint8 *in network order* (as ``cv2.imread``).
 
-    Warns:
-        UnmarkedRGBDWarning: once per process, for an unmarked PNG whose fourth channel varies.
+    Refuses a PNG whose marker names another encoding than ``encoding`` (both are named). An
+    unmarked PNG is read under :func:`read_rgbd_png`'s rules when ``allow_unmarked`` (only for
+    ``bgrd``, the one encoding that existed before the marker), refused otherwise.
     """
     global _warned_unmarked
     path = Path(path)
     header = read_png_header(path, (RGBD_PNG_KEYWORD,)) if path.is_file() else None
     if path.is_file() and header is None:
         raise FileFormatError(
-            f"{path}: not a PNG; 4-channel RGB-D images are PNGs written by write_rgbd_png"
+            f"{path}: not a PNG; 4-channel network images are PNGs written by pickpoint "
+            "(write_rgbd_png, write_encoded_image)"
         )
-    marked = _marker(header) is not None
+    marker = _marker(header)
+    found = marker_encoding(marker)
+    if found is not None and found != encoding:
+        raise FileFormatError(
+            f"{path}: the image is marked as encoding {found!r} but {encoding!r} was expected; "
+            f"read it as {found!r} or write it again with encoding {encoding!r}"
+        )
+    if marker is None and path.is_file() and not allow_unmarked:
+        raise FileFormatError(
+            f"{path}: 4-channel PNG without pickpoint's marker; a {encoding!r} image is written "
+            "by pickpoint.rgbd.encodings.write_encoded_image (pickpoint synth --encoding "
+            f"{encoding})"
+        )
     img = read_image(path, cv2.IMREAD_UNCHANGED, "4-channel image")
     if img.ndim != 3 or img.shape[2] != 4 or img.dtype != np.uint8:
         raise ShapeError(
-            f"{path}: expected an 8-bit RGBA PNG (colour + depth code), got shape {img.shape} "
+            f"{path}: expected an 8-bit 4-channel PNG ({encoding}), got shape {img.shape} "
             f"{img.dtype}"
         )
-    if not marked:
+    if marker is None:
         lo, hi, _, _ = cv2.minMaxLoc(img[..., 3])
         if lo == hi:
             raise FileFormatError(
@@ -268,6 +331,25 @@ def read_rgbd_png(path: str | Path) -> np.ndarray:
                 f"{path}: 4-channel PNG not marked as pickpoint RGB-D (written before the marker "
                 "or by another tool); its 4th channel is read as the depth code. Warned once.",
                 UnmarkedRGBDWarning,
-                stacklevel=2,
+                stacklevel=3,
             )
+    return img
+
+
+def read_rgbd_png(path: str | Path) -> np.ndarray:
+    """Read a 4-channel PNG written by :func:`write_rgbd_png` -> (H, W, 4) uint8 R, G, B, D.
+
+    The declared size is checked before decoding (:mod:`pickpoint.rgbd.images`).
+
+    Raises:
+        FileFormatError: missing, not a PNG, too many pixels, undecodable; marked with another
+            encoding than ``bgrd`` (e.g. a ``ctd`` image: read it with
+            :func:`pickpoint.rgbd.encodings.read_encoded_image`); or unmarked with a constant
+            fourth channel (an ordinary RGBA PNG: its alpha is not a depth code).
+        ShapeError: not an 8-bit 4-channel PNG.
+
+    Warns:
+        UnmarkedRGBDWarning: once per process, for an unmarked PNG whose fourth channel varies.
+    """
+    img = read_marked_png(path, BGRD_ENCODING, allow_unmarked=True)
     return np.ascontiguousarray(img[..., [2, 1, 0, 3]])

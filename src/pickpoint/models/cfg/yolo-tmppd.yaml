@@ -13,6 +13,7 @@ nc: 4 # tomato+stem, stem, tomato, unripe tomato
 kpt_shape: [4, 3] # pedicel, calyx, centre, bottom
 channels: 3
 input_order: BGR
+input_encoding: rgb # pickpoint.rgbd.encodings: colour only
 kpt_loss: oks
 scales: # [depth, width, max_channels]
   s: [0.33, 0.50, 1024]

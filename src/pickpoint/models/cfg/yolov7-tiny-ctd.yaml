@@ -1,7 +1,8 @@
 # pickpoint yolov7-tiny-ctd: YOLOv7-tiny-CTD of seed 002 §2.2.5, as an Ultralytics YAML.
 # The YOLOv7-tiny backbone and neck (ELAN-tiny blocks, max-pool down-sampling, SPPCSPC-tiny,
 # LeakyReLU(0.1)) written with Ultralytics' built-in Conv / Concat / nn.MaxPool2d / nn.Upsample.
-# (1) 4-channel input (seed 002 §2.2.5 (1); channel 3 = the depth-derived map of pickpoint.rgbd).
+# (1) 4-channel input (seed 002 §2.2.5 (1)): the 'ctd' input encoding of pickpoint.rgbd,
+#     L, a, b and the normal-angle code inside the Lab/depth ROI (pickpoint.rgbd.ctd_input).
 # (2) No "Objectness" output: Ultralytics' anchor-free Detect head has none (box + class only),
 #     matching §2.2.5 (2). Classness (Eq. 10) and CWD-NMS (Eq. 11) are post-processing
 #     steps, not layers, and are NOT implemented yet: this network's boxes go through
@@ -10,7 +11,8 @@
 
 nc: 1 # cherry tomato
 channels: 4
-input_order: BGRD
+input_order: LabN # network tensor channel order: L, a, b, normal-angle code
+input_encoding: ctd # pickpoint.rgbd.encodings: Lab + masked normal angle (seed 002 §2.2.5 (1))
 activation: nn.LeakyReLU(0.1)
 scales: # [depth, width, max_channels]
   s: [1.00, 1.00, 1024]

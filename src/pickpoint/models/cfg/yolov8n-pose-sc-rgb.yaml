@@ -7,6 +7,7 @@ nc: 2 # pickable, non-pickable
 kpt_shape: [1, 3] # one picking point (x, y, visible)
 channels: 3
 input_order: BGR # network tensor channel order (Ultralytics BGR convention)
+input_encoding: rgb # pickpoint.rgbd.encodings: colour only
 kpt_loss: oks # oks | l1 (seed 000 §2.2.4); a training argument overrides it
 scales: # [depth, width, max_channels]
   n: [0.33, 0.25, 1024]

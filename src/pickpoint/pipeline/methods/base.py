@@ -1,0 +1,224 @@
+"""The method interface: one per seed, from the network's raw output to targets with named points.
+
+A *method* is the per-seed recipe between the network and the shared 3D stage of
+:class:`pickpoint.pipeline.HarvestPerception` (docs/decisions.md, "Methods"):
+
+    frame -> encoding (declared by the model) -> model -> **method.postprocess** -> shared 3D
+    (robust depth at every named point, back-projection, hand-eye, distance filter, order)
+
+A method declares the names of the points it produces (``point_names``; ``primary_point`` is the
+one the robot acts on: the distance filter, duplicates and the harvest order use it) and turns
+Ultralytics ``Results`` into a :class:`MethodOutput`. Everything after that is shared.
+
+Methods register by name (:func:`register_method`); a model says which method it belongs to by
+the key ``method:`` of its YAML (carried in every checkpoint), ``PerceptionConfig.method`` or
+``--method`` override it, and ``module:Class`` names a method defined outside pickpoint (it is
+imported and registered on first use), e.g. ``--method mylab.methods:CentrePoint``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+
+from pickpoint.errors import ConfigError, ShapeError
+
+if TYPE_CHECKING:
+    from pickpoint.pipeline.config import PerceptionConfig
+
+__all__ = [
+    "METHODS",
+    "Method",
+    "MethodOutput",
+    "get_method",
+    "method_for_model",
+    "method_names",
+    "register_method",
+]
+
+
+@dataclass
+class MethodOutput:
+    """What a method hands to the shared 3D stage, for N detections and P named points.
+
+    Attributes:
+        class_id: (N,) int64. confidence: (N,) float32. xyxy: (N, 4) float32 pixels,
+            corner origin.
+        points_xy: (N, P, 2) float32 pixels, corner origin, NaN where a target has no such
+            point (e.g. a non-pickable bunch has no cutting point, seed 000 §2.1.3).
+        points_conf: (N, P) float32 point confidence, NaN where missing.
+        attributes: per-target extras (``HarvestResult`` attribute names), each (N,) or (N, k).
+        counts: per-frame counts (e.g. unripe fruit for yield), str -> int.
+        clusters: per-frame groups of detection indices, ``{"id": int, "members": [...]}``.
+    """
+
+    class_id: np.ndarray
+    confidence: np.ndarray
+    xyxy: np.ndarray
+    points_xy: np.ndarray
+    points_conf: np.ndarray
+    attributes: dict[str, Any] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
+    clusters: list[dict[str, Any]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.class_id = np.asarray(self.class_id, np.int64).reshape(-1)
+        n = self.class_id.shape[0]
+        self.confidence = np.asarray(self.confidence, np.float32).reshape(n)
+        self.xyxy = np.asarray(self.xyxy, np.float32).reshape(n, 4)
+        self.points_xy = np.asarray(self.points_xy, np.float32)
+        self.points_conf = np.asarray(self.points_conf, np.float32)
+        p = self.points_xy.shape[1] if self.points_xy.ndim == 3 else -1
+        if self.points_xy.shape != (n, p, 2) or self.points_conf.shape != (n, p):
+            raise ShapeError(
+                f"MethodOutput: points_xy must be (N, P, 2) and points_conf (N, P) with N = {n}, "
+                f"got {self.points_xy.shape} and {self.points_conf.shape}"
+            )
+
+    @classmethod
+    def empty(cls, num_points: int) -> MethodOutput:
+        """No detections."""
+        return cls(
+            np.zeros(0, np.int64),
+            np.zeros(0, np.float32),
+            np.zeros((0, 4), np.float32),
+            np.zeros((0, num_points, 2), np.float32),
+            np.zeros((0, num_points), np.float32),
+        )
+
+    def select(self, keep: np.ndarray) -> MethodOutput:
+        """The detections where ``keep`` (N,) bool is True (counts and clusters unchanged)."""
+        return MethodOutput(
+            self.class_id[keep],
+            self.confidence[keep],
+            self.xyxy[keep],
+            self.points_xy[keep],
+            self.points_conf[keep],
+            {k: np.asarray(v)[keep] for k, v in self.attributes.items()},
+            dict(self.counts),
+            list(self.clusters),
+        )
+
+
+class Method(ABC):
+    """One seed's post-processing. Subclass, set the class attributes, implement the hooks.
+
+    Class attributes:
+        name: registry name (``"starbl"``).
+        point_names: the named points each target may carry, e.g. ``("cut",)``.
+        primary_point: the point the robot acts on (must be in ``point_names``).
+        task: the Ultralytics task the method expects (``"pose"`` or ``"detect"``).
+        cites: the seed sections implemented, for docs and errors.
+
+    Args:
+        config: the pipeline's :class:`~pickpoint.pipeline.PerceptionConfig`.
+        names: the model's class names (id -> name).
+    """
+
+    name: ClassVar[str]
+    point_names: ClassVar[tuple[str, ...]]
+    primary_point: ClassVar[str]
+    task: ClassVar[str] = "pose"
+    cites: ClassVar[str] = ""
+
+    def __init__(self, config: PerceptionConfig, names: dict[int, str]) -> None:
+        self.config = config
+        self.names = dict(names)
+
+    @property
+    def pickable_ids(self) -> tuple[int, ...]:
+        """Class ids of pickable targets (``config.pickable_names``, checked against names)."""
+        unknown = set(self.config.pickable_names) - set(self.names.values())
+        if unknown:
+            raise ConfigError(
+                f"pickable_names {sorted(unknown)} are not classes of the model "
+                f"({sorted(self.names.values())})"
+            )
+        return tuple(k for k, v in self.names.items() if v in self.config.pickable_names)
+
+    def check_model(self, model: Any, model_name: str) -> None:
+        """Refuse a model this method cannot read (wrong task, too few keypoints...)."""
+        task = getattr(model, "task", None)
+        if task is not None and task != self.task:
+            raise ConfigError(
+                f"method {self.name!r} ({self.cites}) needs a {self.task!r} model; "
+                f"{model_name} is a {task!r} model"
+            )
+
+    def predict(self, model: Any, x: np.ndarray, imgsz: int) -> Any:
+        """Run the network on the encoded input (one Ultralytics ``Results``). Methods that run
+        the detector differently (e.g. on ROI patches) override this."""
+        cfg = self.config
+        return model.predict(
+            x, imgsz=imgsz, conf=cfg.conf, iou=cfg.iou, device=cfg.device, verbose=False
+        )[0]
+
+    @abstractmethod
+    def postprocess(self, pred: Any) -> MethodOutput:
+        """Ultralytics ``Results`` -> :class:`MethodOutput` (pixels, before any depth)."""
+
+
+#: Registered methods, name -> class.
+METHODS: dict[str, type[Method]] = {}
+
+
+def register_method(cls: type[Method]) -> type[Method]:
+    """Register a :class:`Method` subclass under ``cls.name`` (usable as a class decorator)."""
+    if not (isinstance(cls, type) and issubclass(cls, Method)):
+        raise ConfigError(f"{cls!r} is not a pickpoint Method subclass")
+    names = getattr(cls, "point_names", None)
+    if not names or len(set(names)) != len(names) or not all(isinstance(n, str) for n in names):
+        raise ConfigError(f"method {cls.__name__}: point_names must be unique strings, got {names}")
+    if getattr(cls, "primary_point", None) not in names:
+        raise ConfigError(
+            f"method {cls.__name__}: primary_point {getattr(cls, 'primary_point', None)!r} "
+            f"is not one of {names}"
+        )
+    METHODS[cls.name] = cls
+    return cls
+
+
+def method_names() -> list[str]:
+    """Names of the registered methods."""
+    return sorted(METHODS)
+
+
+def get_method(name: str) -> type[Method]:
+    """The method class of ``name``: a registered name or ``module:Class`` (imported)."""
+    if name in METHODS:
+        return METHODS[name]
+    if ":" in name:
+        module, _, attr = name.partition(":")
+        try:
+            cls = getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as exc:
+            raise ConfigError(
+                f"method {name!r}: cannot import {attr} from {module} ({exc})"
+            ) from None
+        register_method(cls)
+        return cls
+    raise ConfigError(
+        f"unknown method {name!r}; registered: {method_names()} (or give module:Class)"
+    )
+
+
+def method_for_model(model: Any) -> str:
+    """The method a model belongs to: its YAML's ``method:``, else ``starbl`` for a pose model
+    with one keypoint (every seed 000 checkpoint made before methods existed)."""
+    net = getattr(model, "model", model)
+    yaml = getattr(net, "yaml", None)
+    if isinstance(yaml, dict) and isinstance(yaml.get("method"), str):
+        return yaml["method"]
+    kpt = getattr(net, "kpt_shape", None)
+    if kpt is None and isinstance(yaml, dict):
+        kpt = yaml.get("kpt_shape")
+    if getattr(model, "task", None) == "pose" and kpt is not None and int(kpt[0]) == 1:
+        return "starbl"
+    raise ConfigError(
+        "the model names no method (YAML key 'method') and is not a one-keypoint pose model; "
+        f"choose one with --method / PerceptionConfig.method ({method_names()})"
+    )
