@@ -1,4 +1,4 @@
-"""Model zoo: CPU latency (PyTorch eager vs ONNX Runtime) and training throughput (issue 4 §6).
+"""Model zoo: CPU latency (PyTorch eager vs ONNX Runtime) and training throughput.
 
 Latency: batch 1 at 640x640, fused eval model in ``torch.no_grad`` vs the Ultralytics ONNX export
 (opset default, simplified) in ONNX Runtime's CPU provider, same thread count, best of 7 runs

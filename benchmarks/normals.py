@@ -1,4 +1,4 @@
-"""Normal-angle image vs Open3D and kornia normal estimation (issue: RGB-D core, benchmark).
+"""Normal-angle image vs Open3D and kornia normal estimation.
 
 Same organised cloud for all three: a ray-cast tilted plane with spheres at 1280x720 and
 2048x1536. Timed: pickpoint's full ``normal_angle_image`` (integral-image normals + 8-bit angle);

@@ -1,4 +1,4 @@
-"""Per-frame latency of the harvest pipeline vs plain Ultralytics predict (issue 6 §6).
+"""Per-frame latency of the harvest pipeline vs plain Ultralytics predict.
 
 Same weights (the shipped default, or ``PICKPOINT_BENCH_WEIGHTS``), same 640x480 synthetic
 frames (seed 2027). Reference: ``YOLO.predict(path)`` on the 4-channel PNG of each frame

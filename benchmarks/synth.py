@@ -1,4 +1,4 @@
-"""Synthetic scene generator speed (issue 3): frames per second at 640x480 on one core.
+"""Synthetic scene generator speed: frames per second at 640x480 on one core.
 
 Times the three stages of :meth:`SceneGenerator.frame` (scene graph, rendering incl. the depth
 sensor model, exact labels) and, separately, the dataset writer (PNG/JSON encoding included).

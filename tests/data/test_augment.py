@@ -1,4 +1,4 @@
-"""Augmentations move keypoints exactly with the pixels (issue 3 §3, §4)."""
+"""Augmentations move keypoints exactly with the pixels."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Converters: YOLO-pose, COCO keypoints, LabelMe (seed 001 §2.2), Pascal VOC (issue 3 §3)."""
+"""Converters: YOLO-pose, COCO keypoints, LabelMe (seed 001 §2.2), Pascal VOC."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Splits by source image (issue 3 §3)."""
+"""Splits by source image."""
 
 from __future__ import annotations
 

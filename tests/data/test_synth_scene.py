@@ -1,4 +1,4 @@
-"""Scene generator, renderer, depth model and exact labels (issue 3 §1, §4)."""
+"""Scene generator, renderer, depth model and exact labels."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``pickpoint synth``: dataset layout, label/ground-truth agreement, determinism (issue 3 §2)."""
+"""``pickpoint synth``: dataset layout, label/ground-truth agreement, determinism."""
 
 from __future__ import annotations
 

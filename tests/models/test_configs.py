@@ -76,7 +76,7 @@ def test_starbl_count_needs_stacked_c2fstar_not_blocks_inside_one_c2f():
             row[2] = "C2fStarInner"
     n_inner = sum(p.numel() for p in PickpointPoseModel(inner, ch=4, verbose=False).parameters())
     n_stacked = sum(p.numel() for p in PickpointPoseModel(cfg, ch=4, verbose=False).parameters())
-    assert 2.67e6 < n_inner < 2.69e6  # issue 4: "n StarBlocks inside one C2f (2.68 M)"
+    assert 2.67e6 < n_inner < 2.69e6  # n StarBlocks inside one C2f: 2.68 M (docs/decisions.md)
     assert abs(n_stacked / 1e6 - 2.721) / 2.721 < 0.005
 
 

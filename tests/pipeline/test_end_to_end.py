@@ -1,6 +1,6 @@
-"""End to end with the shipped default model on held-out synthetic frames (issue 6 §5).
+"""End to end with the shipped default model on held-out synthetic frames.
 
-Issue 6 asks for pickable precision and recall >= 0.9 and a median 3D error <= 10 mm. The
+The project targets pickable precision and recall >= 0.9 and a median 3D error <= 10 mm. The
 shipped model does not reach them (docs/model-card.md, 100 held-out frames: P 0.83, R 0.79,
 11.6 mm), so the bars below are regression guards just beyond what it reaches on these 30
 frames (P 0.80, R 0.78, 12.7 mm): a regression in the pipeline, the encoder, the depth

@@ -1,4 +1,4 @@
-"""Training data: synthetic RGB-D scenes with exact labels and the dataset tooling (issue 3).
+"""Training data: synthetic RGB-D scenes with exact labels and the dataset tooling.
 
 * :mod:`pickpoint.data.synth` — procedural greenhouse scenes (seed 000 §2.1), renderer, labels;
 * :mod:`pickpoint.data.writer` — ``pickpoint synth``: Ultralytics pose dataset + raw ground truth;

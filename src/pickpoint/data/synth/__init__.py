@@ -1,4 +1,4 @@
-"""Procedural RGB-D greenhouse scenes with exact labels (issue 3; seed 000 §2.1).
+"""Procedural RGB-D greenhouse scenes with exact labels (seed 000 §2.1).
 
 >>> from pickpoint.data.synth import SynthParams, SceneGenerator
 >>> gen = SceneGenerator(SynthParams(width=160, height=120), seed=0)
