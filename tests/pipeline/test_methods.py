@@ -104,15 +104,18 @@ def test_method_from_outside_runs_through_the_driver(untrained, rig):
 
 
 def test_config_and_model_choose_the_method(untrained, rig):
-    assert method_for_model(untrained) == "starbl"  # a one-keypoint pose model
+    yaml = untrained.model.yaml
+    assert yaml["method"] == "starbl" and method_for_model(untrained) == "starbl"
     p = HarvestPerception(untrained, rig, config=PerceptionConfig(method="test-centre"))
     assert p.method.name == "test-centre"
-    untrained.model.yaml["method"] = "test-centre"
     try:
+        yaml["method"] = "test-centre"
         assert method_for_model(untrained) == "test-centre"
         assert HarvestPerception(untrained, rig).method.name == "test-centre"
+        del yaml["method"]  # a checkpoint from before methods: one-keypoint pose -> starbl
+        assert method_for_model(untrained) == "starbl"
     finally:
-        del untrained.model.yaml["method"]
+        yaml["method"] = "starbl"
 
 
 def test_a_method_that_needs_another_task_is_refused(untrained, rig):
@@ -163,3 +166,13 @@ def test_starbl_on_the_generic_driver_reproduces_the_previous_pipeline():
         assert res.dropped_out_of_range == ref.dropped_out_of_range
         n += len(res)
     assert n == 20
+
+
+def test_models_without_a_method_of_their_own_are_told_to_choose(rig):
+    """Seeds 001-003 have networks but no post-processing yet: no method is guessed for them."""
+    import pickpoint.models as pm
+
+    for name, kw in (("yolo-tmppd", {"scale": "n", "channels": 4}), ("yolo-scm", {"scale": "n"})):
+        model = pm.create(name, **kw)
+        with pytest.raises(ConfigError, match="names no method .* choose one with --method"):
+            method_for_model(model)

@@ -8,6 +8,7 @@ kpt_shape: [1, 3] # one picking point (x, y, visible)
 channels: 4
 input_order: BGRD # network tensor channel order (cv2 reads RGBA PNGs as B,G,R,A=depth)
 input_encoding: bgrd # pickpoint.rgbd.encodings: colour + depth code (seed 000 §2.2.1)
+method: starbl # pickpoint.pipeline.methods: post-processing of seed 000 (pickable split, cutting point)
 kpt_loss: oks # oks | l1 (seed 000 §2.2.4); a training argument overrides it
 scales: # [depth, width, max_channels]
   n: [0.33, 0.25, 1024]

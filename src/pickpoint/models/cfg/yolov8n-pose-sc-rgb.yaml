@@ -8,6 +8,7 @@ kpt_shape: [1, 3] # one picking point (x, y, visible)
 channels: 3
 input_order: BGR # network tensor channel order (Ultralytics BGR convention)
 input_encoding: rgb # pickpoint.rgbd.encodings: colour only
+method: starbl # pickpoint.pipeline.methods: post-processing of seed 000 (pickable split, cutting point)
 kpt_loss: oks # oks | l1 (seed 000 §2.2.4); a training argument overrides it
 scales: # [depth, width, max_channels]
   n: [0.33, 0.25, 1024]
