@@ -18,6 +18,18 @@ from pickpoint.data.synth import SceneGenerator
 from pickpoint.errors import FileFormatError
 from pickpoint.files import INCOMPLETE_MARKER, check_complete
 
+
+@pytest.fixture(autouse=True)
+def _python_sigint_handler():
+    """Run each test with Python's own SIGINT handler: a suite started as a background job
+    inherits SIGINT ignored (POSIX shells do that for `cmd &`), and these tests are about what
+    a real Ctrl-C does."""
+    before = signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
 ARGS = ["--n", "4", "--seed", "0", "--size", "96x72", "--quiet"]
 
 
@@ -130,6 +142,9 @@ def test_a_real_sigint_leaves_no_traceback(tmp_path):
         [sys.executable, "-m", "pickpoint.cli", "synth", "--out", str(out), "--n", "5000",
          "--size", "64x48", "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        # the child must not inherit an ignored SIGINT (a background job's): Python then
+        # installs its own handler at start-up, as in a terminal
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     try:
         deadline = time.monotonic() + 60
