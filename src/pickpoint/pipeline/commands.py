@@ -1,4 +1,5 @@
-"""``pickpoint detect``: run harvest perception over files or folders.
+"""``pickpoint detect``: run harvest perception over files, folders, recordings or a camera;
+``pickpoint bag-info``: the topics of a recording.
 
 Writes ``<frame>.json``, ``overlays/<frame>.png`` and one line per frame in ``results.jsonl``
 (flushed per frame, so the file only ever holds complete lines). A frame that fails is named on
@@ -27,13 +28,16 @@ class DetectInterrupted(KeyboardInterrupt):
 
     ``results`` and ``failures`` are those of the frames finished before the interrupt (their
     JSON, overlay and ``results.jsonl`` line are complete); ``total`` is the number of frames
-    the run had.
+    the run had (None for a live source).
     """
 
-    def __init__(self, results: list[Any], failures: list[tuple[str, str]], total: int) -> None:
+    def __init__(
+        self, results: list[Any], failures: list[tuple[str, str]], total: int | None
+    ) -> None:
         done = len(results) + len(failures)
+        of = f" of {total}" if total is not None else ""
         super().__init__(
-            f"stopped after {done} of {total} frame(s); results.jsonl holds the {len(results)} "
+            f"stopped after {done}{of} frame(s); results.jsonl holds the {len(results)} "
             "completed one(s)"
         )
         self.results, self.failures, self.total = results, failures, total
@@ -47,50 +51,25 @@ def load_hand_eye(path: str | Path):
     return _load_hand_eye(path)
 
 
-_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-
-
-def _png_channels(path: Path) -> int | None:
-    """Channels of a PNG from its IHDR colour type (1, 2, 3 or 4), None if not a PNG."""
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(26)
-    except OSError:
-        return None
-    if len(head) < 26 or head[:8] != _PNG_SIGNATURE or head[12:16] != b"IHDR":
-        return None
-    return {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}.get(head[25])
-
-
-def _load_frame(spec, rig):
-    """The frame of ``spec``: colour + depth files, a 4-channel RGB-D PNG, or colour only (for
-    RGB models; an RGB-D model refuses it with :class:`DepthRequiredError`)."""
-    from pickpoint.rgbd import RGBDFrame, read_color, read_rgbd_png
-
-    if spec.depth is not None:
-        return RGBDFrame.load(spec.color, spec.depth, rig, spec.frame_id)
-    if _png_channels(spec.color) == 4:
-        return read_rgbd_png(spec.color)  # refuses an alpha channel that is not a depth code
-    return read_color(spec.color)
-
-
 def _has_depth(frame: Any) -> bool:
     """True for an RGB-D frame: an ``RGBDFrame`` or an (H, W, 4) R, G, B, D image."""
     shape = getattr(frame, "shape", ())
     return hasattr(frame, "depth") or (len(shape) == 3 and shape[2] == 4)
 
 
-def _failure_message(spec, exc: BaseException) -> str:
-    """One line for a skipped frame; the caller prints the frame's path in front of it."""
+def _failure_message(item, exc: BaseException) -> str:
+    """One line for a skipped frame; the caller prints the frame's origin in front of it."""
     from pickpoint.errors import PickpointError
     from pickpoint.pipeline.perception import DepthRequiredError
 
     msg = " ".join(line.strip() for line in str(exc).splitlines() if line.strip())
-    for prefix in (f"{spec.color}: ", f"{spec.color} + {spec.depth}: "):
-        if msg.startswith(prefix):  # the path is already in front of the message
-            msg = msg[len(prefix) :]
-    if isinstance(exc, DepthRequiredError) and spec.depth is None:
-        return f"no depth file for this frame; {msg}"
+    origin = str(item.origin)
+    if msg.startswith(f"{origin}: "):  # the origin is already in front of the message
+        msg = msg[len(origin) + 2 :]
+    elif msg.startswith(f"{origin} + ") and ": " in msg[len(origin) :]:  # colour + depth files
+        msg = msg[msg.index(": ", len(origin)) + 2 :]
+    if isinstance(exc, DepthRequiredError) and item.no_depth_hint:
+        return f"{item.no_depth_hint}; {msg}"
     if isinstance(exc, PickpointError):
         return msg
     if isinstance(exc, OSError):
@@ -131,7 +110,7 @@ class _StopAfterFrame:
 
 
 def run_detect(
-    source: str | Path,
+    source: Any,
     out: str | Path,
     depth: str | Path | None = None,
     rig: str | Path | None = None,
@@ -140,14 +119,34 @@ def run_detect(
     config: Any = None,
     overlays: bool = True,
     quiet: bool = False,
+    *,
+    color_topic: str | None = None,
+    depth_topic: str | None = None,
+    info_topic: str | None = None,
+    base_frame: str | None = None,
+    camera_frame: str | None = None,
+    tolerance_ms: float = 20.0,
+    max_frames: int | None = None,
+    on_frame: Any = None,
 ) -> tuple[list[Any], list[tuple[str, str]]]:
     """Detect over ``source``; writes JSON per frame, ``results.jsonl`` and overlays.
 
-    Returns ``(results, failures)`` with failures as ``(path, message)``. A frame that fails
-    for any reason (unreadable file, no depth for an RGB-D model, a PNG whose alpha is not a
-    depth code, ...) is reported on stderr with its path, skipped and counted; the others are
-    processed. ``results.jsonl`` gets one complete line per finished frame, flushed as it
-    goes.
+    ``source`` is anything :func:`pickpoint.rgbd.sources.open_source` opens (an image, a
+    folder, a ROS 1/2 recording, ``realsense[:serial]``; the topic and frame arguments go to
+    it), or an already opened :class:`~pickpoint.rgbd.sources.FrameSource`. The rig is
+    ``rig`` when given, else the source's (``rig.yaml`` beside the frames, the recording's
+    ``CameraInfo``, the device); the hand-eye ``hand_eye`` when given, else the source's
+    (a recording's ``/tf`` with ``base_frame``).
+
+    Returns ``(results, failures)`` with failures as ``(origin, message)``. A frame that fails
+    for any reason (unreadable file or message, no depth for an RGB-D model, a PNG whose alpha
+    is not a depth code, ...) is reported on stderr with its origin, skipped and counted; the
+    others are processed. A recording that cannot be read to its end gives its frames before
+    the damage, then one failure naming the recording. ``results.jsonl`` gets one complete
+    line per finished frame, flushed as it goes. ``max_frames`` stops after that many frames;
+    ``on_frame(item, frame, result)``, when given, is called for each frame after its JSON and
+    overlay are written and before its ``results.jsonl`` line (an exception there fails the
+    frame, and the line is not written): the hook for sinks such as a ROS 2 recording.
 
     Ctrl-C lets the frame in progress finish (a second Ctrl-C stops at once) and raises
     :class:`DetectInterrupted`, which carries the results and failures so far.
@@ -161,21 +160,37 @@ def run_detect(
     import cv2
     import numpy as np
 
-    from pickpoint.errors import FileFormatError
+    from pickpoint.errors import ConfigError, FileFormatError, PickpointError
     from pickpoint.pipeline.overlay import draw_result
     from pickpoint.pipeline.perception import NO_RIG_MESSAGE, HarvestPerception, NoRigWarning
-    from pickpoint.pipeline.sources import discover
     from pickpoint.progress import progress, write
-    from pickpoint.rgbd import CameraRig
+    from pickpoint.rgbd.sources import open_source
     from pickpoint.rgbd.transforms import load_hand_eye as _load_hand_eye
 
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise FileFormatError(f"--out {out} exists and is not a folder")
-    specs, found_rig = discover(source, depth)
-    rig_obj = CameraRig.load(rig or found_rig) if (rig or found_rig) else None
-    T = _load_hand_eye(hand_eye) if hand_eye else None
+    if max_frames is not None and max_frames < 1:
+        raise ConfigError(f"--max-frames must be >= 1, got {max_frames}")
+    if isinstance(source, str | Path):
+        src = open_source(source, depth, color_topic, depth_topic, info_topic, base_frame,
+                          camera_frame, tolerance_ms, rig=rig)  # fmt: skip
+    elif rig is not None or depth is not None:
+        raise ConfigError(
+            "rig/depth go with a source path; an opened source carries its own "
+            "(open_source(..., rig=...))"
+        )
+    else:
+        src = source
+    rig_obj = src.rig
+    T = _load_hand_eye(hand_eye) if hand_eye else src.T_base_camera
     perceive = HarvestPerception(model, rig_obj, T, config)
+    try:
+        total: int | None = len(src)
+    except TypeError:  # a live source
+        total = None
+    if max_frames is not None:
+        total = max_frames if total is None else min(total, max_frames)
     try:
         out.mkdir(parents=True, exist_ok=True)
         if overlays:
@@ -183,35 +198,56 @@ def run_detect(
         jsonl = open(out / "results.jsonl", "w", encoding="utf-8")
     except OSError as exc:
         raise FileFormatError(f"--out {out}: cannot write results there ({exc})") from None
+    for note in getattr(src, "notes", ()):
+        write(f"pickpoint detect: note: {note}")
     results: list[Any] = []
     failures: list[tuple[str, str]] = []
-    bar = progress(len(specs), "detect", enabled=len(specs) > 1 and not quiet)
-    interrupted = warned_no_rig = False
+    bar = progress(total or 0, "detect", enabled=(total or 0) > 1 and not quiet)
+    interrupted = warned_no_rig = finished = False
+    items = iter(src)
     with jsonl, bar, _StopAfterFrame() as stop, warnings.catch_warnings():
         warnings.simplefilter("ignore", NoRigWarning)  # said once, as a CLI line
         try:
-            for spec in specs:
+            while True:
+                if max_frames is not None and len(results) + len(failures) >= max_frames:
+                    finished = True
+                    break
+                try:
+                    item = next(items)
+                except StopIteration:
+                    finished = True
+                    break
+                except PickpointError as exc:  # the source cannot go on (a damaged recording)
+                    finished = True
+                    origin = str(getattr(src, "path", source))
+                    msg = " ".join(str(exc).split())
+                    msg = msg[len(origin) + 2 :] if msg.startswith(f"{origin}: ") else msg
+                    failures.append((origin, msg))
+                    write(f"pickpoint detect: skipped the rest of {origin}: {msg}")
+                    break
                 if stop.requested:
                     break
                 try:
-                    frame = _load_frame(spec, rig_obj)
+                    frame = item.load()
                     if rig_obj is None and not warned_no_rig and _has_depth(frame):
                         warned_no_rig = True  # HarvestPerception's own warning is muted below
                         write(f"pickpoint detect: warning: {NO_RIG_MESSAGE}")
-                    res = perceive(frame, frame_id=spec.frame_id)
+                    res = perceive(frame, frame_id=item.frame_id)
                     if overlays:
                         rgb = frame.color if hasattr(frame, "color") else frame[..., :3]
                         vis = draw_result(np.ascontiguousarray(rgb), res)
-                        path = out / "overlays" / f"{spec.frame_id}.png"
+                        path = out / "overlays" / f"{item.frame_id}.png"
                         if not cv2.imwrite(str(path), vis[..., ::-1]):
                             raise FileFormatError(f"{path}: OpenCV could not write the overlay")
-                    res.to_json(out / f"{spec.frame_id}.json")
+                    res.to_json(out / f"{item.frame_id}.json")
                     line = json.dumps(res.to_dict(), allow_nan=False)
+                    if on_frame is not None:
+                        on_frame(item, frame, res)
                 except Exception as exc:  # one frame never stops the folder
-                    msg = _failure_message(spec, exc)
-                    log.debug("frame %s failed", spec.color, exc_info=True)
-                    failures.append((str(spec.color), msg))
-                    write(f"pickpoint detect: skipped {spec.color}: {msg}")
+                    msg = _failure_message(item, exc)
+                    log.debug("frame %s failed", item.origin, exc_info=True)
+                    failures.append((item.origin, msg))
+                    write(f"pickpoint detect: skipped {item.origin}: {msg}")
                     bar.update()
                     continue
                 jsonl.write(line + "\n")  # the frame's files are complete; then its line
@@ -220,10 +256,14 @@ def run_detect(
                 bar.update()
         except KeyboardInterrupt:  # a second Ctrl-C, or no handler of ours could be installed
             interrupted = True
+        finally:
+            close = getattr(items, "close", None)
+            if close is not None:
+                close()  # a recording's stream, a camera's pipeline
         # a Ctrl-C during the last frame, which then finished, leaves a complete run
-        interrupted = interrupted or (stop.requested and len(results) + len(failures) < len(specs))
+        interrupted = interrupted or (stop.requested and not finished)
     if interrupted:
-        raise DetectInterrupted(results, failures, len(specs))
+        raise DetectInterrupted(results, failures, total)
     return results, failures
 
 
@@ -259,12 +299,22 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     overrides = {k: v for k, v in given if v is not None}
     if overrides:
         cfg = PerceptionConfig.from_dict({**cfg.to_dict(), **overrides})
+    from pickpoint.pipeline.sinks import detect_sinks
+    from pickpoint.rgbd.sources import open_source
+    from pickpoint.rgbd.transforms import load_hand_eye as _load_hand_eye
+
     interrupted: DetectInterrupted | None = None
     try:
-        results, failures = run_detect(
-            args.source, args.out, args.depth, args.rig, args.hand_eye, args.model, cfg,
-            quiet=args.quiet,
-        )  # fmt: skip
+        src = open_source(args.source, args.depth, args.color_topic, args.depth_topic,
+                          args.info_topic, args.base_frame, args.camera_frame,
+                          args.tolerance_ms, rig=args.rig)  # fmt: skip
+        T = _load_hand_eye(args.hand_eye) if args.hand_eye else None
+        with detect_sinks(src, T if T is not None else src.T_base_camera, args.write_bag,
+                          args.view, args.camera_frame, args.base_frame) as on_frame:  # fmt: skip
+            results, failures = run_detect(
+                src, args.out, None, None, args.hand_eye, args.model, cfg, quiet=args.quiet,
+                max_frames=args.max_frames, on_frame=on_frame,
+            )  # fmt: skip
     except DetectInterrupted as exc:
         interrupted = exc
         results, failures = exc.results, exc.failures
@@ -278,21 +328,39 @@ def _cmd_detect(args: argparse.Namespace) -> int:
     return 1 if failures else 0
 
 
+def _cmd_bag_info(args: argparse.Namespace) -> int:
+    if args.json:
+        from pickpoint.rgbd.sources.rosbag import bag_info
+
+        print(json.dumps(bag_info(args.path), indent=2))
+    else:
+        from pickpoint.rgbd.sources.rosbag import format_bag_info
+
+        print(format_bag_info(args.path))
+    return 0
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "detect",
-        help="harvest perception on images/folders: JSON, results.jsonl, overlays",
+        help="harvest perception on images, folders, ROS bags, MCAP, RealSense: JSON, overlays",
         description=(
             "SOURCE: a colour image with --depth, a folder of <stem>_color/<stem>_depth pairs "
-            "(or color/ and depth/ sub-folders, or a `pickpoint synth` dataset), or 4-channel "
-            "RGBA PNGs. A frame that fails is reported, skipped and counted (exit 1 if any "
-            "failed); Ctrl-C finishes the current frame, prints the summary and exits 130."
+            "(or color/ and depth/ sub-folders, or a `pickpoint synth` dataset), 4-channel "
+            "RGBA PNGs, a ROS 1 .bag, a ROS 2 bag folder, an .mcap file, or realsense[:SERIAL] "
+            "(needs pyrealsense2). Recordings: colour and depth topics are picked when there is "
+            "one of each (`pickpoint bag-info` lists them), paired by header stamp, the rig "
+            "comes from CameraInfo and, with --base-frame, the hand-eye from /tf "
+            "(docs/robot-io.md). A frame that fails is reported, skipped and counted (exit 1 if "
+            "any failed); Ctrl-C finishes the current frame, prints the summary and exits 130."
         ),
     )
     p.add_argument("source")
     p.add_argument("--depth", help="depth file for a single colour image (16-bit PNG/TIFF, .npy)")
-    p.add_argument("--rig", help="camera rig YAML/JSON (intrinsics; needed for 3D)")
-    p.add_argument("--hand-eye", help="YAML/JSON with the 4x4 T_base_camera (metres)")
+    p.add_argument("--rig", help="camera rig YAML/JSON (intrinsics; needed for 3D); replaces "
+                   "rig.yaml beside the frames or a recording's CameraInfo")  # fmt: skip
+    p.add_argument("--hand-eye", help="YAML/JSON with the 4x4 T_base_camera (metres); "
+                   "replaces a recording's /tf")  # fmt: skip
     p.add_argument("--model", default="default", help="'default', a packaged name or a .pt path")
     p.add_argument("--config", help="PerceptionConfig YAML")
     p.add_argument("--imgsz", type=int, help="network input size (default: the config's)")
@@ -301,5 +369,35 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--method", help="post-processing method (default: the one the model names; "
                    "a registered name or module:Class, docs/decisions.md 'Methods')")  # fmt: skip
+    g = p.add_argument_group("recordings (ROS 1/2 bags, MCAP) and cameras")
+    g.add_argument("--color-topic", help="colour image topic (Image or CompressedImage)")
+    g.add_argument("--depth-topic", help="depth image topic (16UC1, 32FC1, compressedDepth)")
+    g.add_argument("--info-topic", help="CameraInfo of the colour camera (default: the "
+                   "camera_info beside the colour topic)")  # fmt: skip
+    g.add_argument("--base-frame", help="tf frame of the robot base: T_base_camera from /tf")
+    g.add_argument("--camera-frame", help="tf frame of the camera (default: the colour "
+                   "images' frame_id)")  # fmt: skip
+    g.add_argument("--tolerance-ms", type=float, default=20.0,
+                   help="colour/depth pairing tolerance on header stamps (default 20)")  # fmt: skip
+    g.add_argument("--max-frames", type=int, help="stop after this many frames")
+    g.add_argument("--write-bag", metavar="OUT.mcap", help="also write frames + results as a "
+                   "ROS 2 recording (.mcap file; other paths: a rosbag2 folder); "
+                   "docs/ros2-messages.md")  # fmt: skip
+    g.add_argument("--view", metavar="OUT.rrd", help="also log frames, point cloud, boxes and "
+                   "3D points for the Rerun viewer (pip install rerun-sdk)")  # fmt: skip
     add_trust_argument(p)
     p.set_defaults(func=with_trust(_cmd_detect))
+
+    b = subparsers.add_parser(
+        "bag-info",
+        help="list the topics of a ROS 1/2 bag or MCAP file: types, counts, rates, encodings",
+        description=(
+            "PATH: a ROS 1 .bag, a ROS 2 bag folder or an .mcap/.db3 file. Lists every topic "
+            "with its message type, count, rate (from the first 100 messages) and, for images, "
+            "the first message's encoding, size and role (colour/depth), and suggests a "
+            "`pickpoint detect` line."
+        ),
+    )
+    b.add_argument("path")
+    b.add_argument("--json", action="store_true", help="print the rows as JSON")
+    b.set_defaults(func=_cmd_bag_info)

@@ -1,0 +1,6 @@
+# vision_msgs/LabelInfo (vision_msgs 4.x: ROS 2 Humble, Jazzy). Field names and types are those of
+# the ROS package; tests/pipeline/test_ros.py checks the RIHS01 type hash against it.
+
+std_msgs/Header header
+VisionClass[] class_map
+float32 threshold
