@@ -473,8 +473,9 @@ def test_to_supervision_gives_every_named_point_as_keypoints():
     pytest.importorskip("supervision")
     r = multi_point_result()
     det, kp = r.to_supervision()
-    assert len(det) == 3 and kp.xy.shape == (3, 4, 2) and kp.confidence.shape == (3, 4)
+    assert len(det) == 3 and kp.xy.shape == (3, 4, 2)
     np.testing.assert_array_equal(kp.xy, r.points_xy)
+    np.testing.assert_array_equal(kp.keypoint_confidence, r.points_conf)
     assert det.data["diameter_m"].shape == (3,) and "mask_rle" not in det.data
 
 

@@ -370,9 +370,16 @@ class HarvestResult:
             class_id=self.class_id.astype(int),
             data=data,
         )
+        import inspect
+
+        conf = self.points_conf.astype(np.float32)
+        # supervision 0.29 renamed KeyPoints' `confidence` to `keypoint_confidence`
+        key = (
+            "keypoint_confidence"
+            if "keypoint_confidence" in inspect.signature(sv.KeyPoints).parameters
+            else "confidence"
+        )
         kp = sv.KeyPoints(
-            xy=self.points_xy.astype(np.float32),
-            confidence=self.points_conf.astype(np.float32),
-            class_id=self.class_id.astype(int),
+            xy=self.points_xy.astype(np.float32), class_id=self.class_id.astype(int), **{key: conf}
         )
         return det, kp
