@@ -18,18 +18,6 @@ from pickpoint.data.synth import SceneGenerator
 from pickpoint.errors import FileFormatError
 from pickpoint.files import INCOMPLETE_MARKER, check_complete
 
-
-@pytest.fixture(autouse=True)
-def _python_sigint_handler():
-    """Run each test with Python's own SIGINT handler: a suite started as a background job
-    inherits SIGINT ignored (POSIX shells do that for `cmd &`), and these tests are about what
-    a real Ctrl-C does."""
-    before = signal.getsignal(signal.SIGINT)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    yield
-    signal.signal(signal.SIGINT, before)
-
-
 ARGS = ["--n", "4", "--seed", "0", "--size", "96x72", "--quiet"]
 
 

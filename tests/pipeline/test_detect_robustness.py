@@ -103,17 +103,6 @@ def test_out_that_is_a_file_is_one_line(tmp_path, toy_rgbd, untrained_ckpt, caps
     )
 
 
-@pytest.fixture(autouse=True)
-def _python_sigint_handler():
-    """Run each test with Python's own SIGINT handler: a suite started as a background job
-    inherits SIGINT ignored (POSIX shells do that for `cmd &`), and these tests are about what
-    a real Ctrl-C does."""
-    before = signal.getsignal(signal.SIGINT)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    yield
-    signal.signal(signal.SIGINT, before)
-
-
 # ---- Ctrl-C -------------------------------------------------------------------------------------
 def _interrupt_at(monkeypatch, k, how):
     """Make the k-th perception call (0-based) see a Ctrl-C: a real SIGINT, or a bare
