@@ -41,186 +41,27 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from pickpoint.data.augment import Sample, augment_x5, augment_x7
-from pickpoint.data.formats.common import ImageAnn, ObjectAnn
+from pickpoint.data.contact_sheet import contact_sheet as contact_sheet
+from pickpoint.data.contact_sheet import depth_preview as depth_preview
+from pickpoint.data.contact_sheet import draw_labels as draw_labels
+from pickpoint.data.formats.common import ImageAnn
+from pickpoint.data.ground_truth import _r as _r
+from pickpoint.data.ground_truth import frame_annotation as frame_annotation
+from pickpoint.data.ground_truth import ground_truth as ground_truth
+from pickpoint.data.output import _OUTPUTS as _OUTPUTS
+from pickpoint.data.output import _imwrite as _imwrite
+from pickpoint.data.output import _mark_incomplete as _mark_incomplete
+from pickpoint.data.output import _prepare_out as _prepare_out
 from pickpoint.data.split import SPLITS, split_sources
 from pickpoint.data.synth import CLASS_NAMES, SceneGenerator, SynthFrame, SynthParams
-from pickpoint.data.synth.labels import rle_encode_box
-from pickpoint.data.synth.scene import KIND_NAMES
-from pickpoint.errors import ConfigError, FileFormatError
+from pickpoint.errors import ConfigError
 from pickpoint.files import INCOMPLETE_MARKER
 from pickpoint.progress import progress as progress_bar
 
 KPT_NAMES = ("p1",)  # the picking point (seed 000 Fig. 3)
-
-
-def _r(v: float, nd: int = 6) -> float:
-    return float(round(float(v), nd))
-
-
-def frame_annotation(frame: SynthFrame, occluded_visibility: int = 0) -> ImageAnn:
-    """YOLO-pose annotation of the labelled bunches of ``frame``.
-
-    Pickable bunches carry their picking point with v = 2. Non-pickable ones get v = 0 (seed 000
-    §2.1.3: only the bunch is labelled) unless ``occluded_visibility = 1``, which writes the
-    hidden picking point with v = 1 (the seed 001 §2.2 ``pi_NO`` convention).
-    """
-    h, w = frame.color.shape[:2]
-    objs = []
-    for b in frame.labels.labelled:
-        x, y = b.pick_uv[0] + 0.5, b.pick_uv[1] + 0.5
-        if b.visibility == 2:
-            kp = [[x, y, 2.0]]
-        elif occluded_visibility == 1 and b.visibility == 1:
-            x0, y0, x1, y1 = b.box_xyxy
-            inside = x0 <= x <= x1 and y0 <= y <= y1
-            kp = [[x, y, 1.0]] if inside else [[0.0, 0.0, 0.0]]
-        else:
-            kp = [[0.0, 0.0, 0.0]]
-        objs.append(ObjectAnn(b.cls, b.box_xyxy, np.array(kp)))
-    return ImageAnn(f"{frame.frame_id}.png", w, h, objs)
-
-
-def ground_truth(frame: SynthFrame, split: str, seed: int, index: int) -> dict[str, Any]:
-    """The per-frame ground-truth JSON document (floats rounded to 1e-6 for stable bytes)."""
-    fid = frame.frame_id
-    inst = frame.instances
-    lut = frame.scene.lookup_tables()
-    bunches = []
-    for b in frame.labels.bunches:
-        bunches.append(
-            {
-                "bunch": b.bunch,
-                "row": b.row,
-                "labelled": b.labelled,
-                "reason": b.reason,
-                "class": b.cls,
-                "class_name": CLASS_NAMES[b.cls],
-                "box_xyxy": None if b.box_xyxy is None else [_r(v, 3) for v in b.box_xyxy],
-                "pick_point_xyz_m": [_r(v) for v in b.pick_xyz_m],
-                "pick_point_uv": [_r(v) for v in b.pick_uv],
-                "pick_point_label_xy": [_r(b.pick_uv[0] + 0.5), _r(b.pick_uv[1] + 0.5)],
-                "visibility": b.visibility,
-                "visible_px": b.visible_px,
-                "visible_fraction": _r(b.visible_fraction, 4),
-                "covered_by_construction": b.covered_by_construction,
-                "fruit_instances": b.fruit_ids,
-            }
-        )
-    fruits = []
-    for f in frame.labels.fruits:
-        entry: dict[str, Any] = {
-            "instance": f.inst,
-            "bunch": f.bunch,
-            "index": f.index,
-            "ripeness": f.ripeness,
-            "center_xyz_m": [_r(v) for v in f.center_xyz_m],
-            "radius_m": _r(f.radius_m),
-            "box_xyxy": None if f.box_xyxy is None else [_r(v, 3) for v in f.box_xyxy],
-            "visible_px": f.visible_px,
-            "visible_fraction": _r(f.visible_fraction, 4),
-        }
-        if f.box_xyxy is not None and f.visible_px > 0:
-            x0, y0, x1, y1 = (int(v) for v in f.box_xyxy)
-            crop = inst[y0:y1, x0:x1] == f.inst
-            entry["mask_rle"] = rle_encode_box(crop, x0, y0, *inst.shape)
-        fruits.append(entry)
-    light = frame.scene.lighting
-    return {
-        "frame_id": fid,
-        "seed": seed,
-        "index": index,
-        "split": split,
-        "width": int(inst.shape[1]),
-        "height": int(inst.shape[0]),
-        "color": f"{fid}_color.png",
-        "depth": f"{fid}_depth.png",
-        "instances_png": f"{fid}_instances.png",
-        "rig": "rig.yaml",
-        "depth_unit": "mm",
-        "conventions": {
-            "xyz": "camera optical frame, metres (x right, y down, z forward)",
-            "uv": "pixel centres at integers (pickpoint.rgbd.project)",
-            "box_xyxy/label_xy": "corner-origin pixels, x = u + 0.5",
-            "mask_rle": "COCO uncompressed RLE, column-major",
-        },
-        "classes": list(CLASS_NAMES),
-        "row_depths_m": [_r(v) for v in frame.scene.row_depths_m],
-        "bunches": bunches,
-        "fruits": fruits,
-        "instances": {
-            "kind": [KIND_NAMES[k] for k in lut["kind"].tolist()],
-            "row": lut["row"].tolist(),
-            "bunch": lut["bunch"].tolist(),
-            "fruit": lut["fruit"].tolist(),
-        },
-        "lighting": {
-            "sun_dir": [_r(v) for v in light.sun_dir],
-            "sun": _r(light.sun),
-            "ambient": _r(light.ambient),
-            "exposure": _r(light.exposure),
-            "wb_gains": [_r(v) for v in light.wb_gains],
-            "motion_blur_px": light.blur_px,
-        },
-    }
-
-
-def _imwrite(path: Path, img: np.ndarray, level: int = 1) -> None:
-    if not cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, level]):
-        raise FileFormatError(f"{path}: OpenCV could not write the image")
-
-
-def depth_preview(depth_mm: np.ndarray, near_mm: float = 300, far_mm: float = 1000) -> np.ndarray:
-    """Colour-mapped depth (RGB uint8) for viewing; black = no reading."""
-    d = depth_mm.astype(np.float32)
-    code = np.clip((d - near_mm) / (far_mm - near_mm) * 255, 0, 255).astype(np.uint8)
-    img = cv2.applyColorMap(255 - code, cv2.COLORMAP_TURBO)[..., ::-1].copy()
-    img[(depth_mm == 0) | (d > far_mm * 1.6)] = 0
-    return img
-
-
-def draw_labels(frame: SynthFrame) -> np.ndarray:
-    """Colour image with labels: pickable blue, non-pickable aqua (as seed 000 Fig. 7),
-    picking points as magenta crosses (hidden ones as small white x), unlabelled visible
-    bunches as thin grey boxes."""
-    img = frame.color.copy()
-    for b in frame.labels.bunches:
-        if b.box_xyxy is None or b.visible_px == 0:
-            continue
-        x0, y0, x1, y1 = (int(round(v)) for v in b.box_xyxy)
-        if not b.labelled:
-            cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), (150, 150, 150), 1)
-            continue
-        colour = (30, 90, 255) if b.cls == 0 else (0, 230, 230)
-        cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), colour, 2)
-        u, v = (int(round(c)) for c in b.pick_uv)
-        if b.visibility == 2:
-            cv2.drawMarker(img, (u, v), (255, 0, 255), cv2.MARKER_CROSS, 18, 2)
-        else:
-            cv2.drawMarker(img, (u, v), (255, 255, 255), cv2.MARKER_TILTED_CROSS, 8, 1)
-    return img
-
-
-def contact_sheet(frames: Sequence[SynthFrame], tile_w: int = 320, cols: int = 2) -> np.ndarray:
-    """Grid of (labelled colour | depth) pairs, RGB uint8."""
-    tiles = []
-    for f in frames:
-        h, w = f.color.shape[:2]
-        th = int(round(tile_w * h / w))
-        a = cv2.resize(draw_labels(f), (tile_w, th), interpolation=cv2.INTER_AREA)
-        b = cv2.resize(depth_preview(f.depth_mm), (tile_w, th), interpolation=cv2.INTER_NEAREST)
-        pair = np.concatenate([a, b], axis=1)
-        cv2.putText(pair, f.frame_id, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)
-        tiles.append(pair)
-    if not tiles:
-        raise ConfigError("contact_sheet: no frames")
-    while len(tiles) % cols:
-        tiles.append(np.zeros_like(tiles[0]))
-    rows = [np.concatenate(tiles[i : i + cols], axis=1) for i in range(0, len(tiles), cols)]
-    return np.concatenate(rows, axis=0)
 
 
 @dataclass
@@ -253,53 +94,8 @@ class DatasetStats:
         }
 
 
-_OUTPUTS = ("images", "labels", "raw", "annotations", "labelme", "data.yaml", "synth.yaml",
-            "contact_sheet.png")  # fmt: skip
-
-
-def _prepare_out(out: Path, overwrite: bool) -> None:
-    """Refuse a non-empty output folder (stale frames of an earlier run would mix in), or, with
-    ``overwrite``, remove only what a previous ``pickpoint synth`` wrote there."""
-    import shutil
-
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"synth: --out {out} exists and is not a folder")
-    if not out.exists() or not any(out.iterdir()):
-        return
-    if not overwrite:
-        if (out / INCOMPLETE_MARKER).exists():
-            raise ConfigError(
-                f"synth: --out {out} holds an interrupted run ({INCOMPLETE_MARKER} is there); "
-                "pass --overwrite to write it again, or choose a new folder"
-            )
-        raise ConfigError(
-            f"synth: --out {out} is not empty; choose a new folder or pass --overwrite"
-        )
-    _mark_incomplete(out)  # first: a removal cut short must not leave a "complete" folder
-    for name in _OUTPUTS:
-        p = out / name
-        if p.is_dir():
-            shutil.rmtree(p)
-        elif p.exists():
-            p.unlink()
-
-
 #: Name prefix of the background PNG-writer thread of :func:`write_dataset`.
 WRITER_THREAD_PREFIX = "pickpoint-synth-writer"
-
-
-def _mark_incomplete(out: Path) -> None:
-    """Create ``out`` with :data:`INCOMPLETE_MARKER` in it, before any other file is written;
-    :func:`write_dataset` removes the marker after its last file (``synth.yaml``)."""
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / INCOMPLETE_MARKER).write_text(
-            "pickpoint synth is writing this folder (or was interrupted): do not train on it; "
-            "run `pickpoint synth --overwrite` to write it again\n",
-            encoding="utf-8",
-        )
-    except OSError as exc:
-        raise FileFormatError(f"synth: cannot write to --out {out} ({exc})") from None
 
 
 def write_dataset(
