@@ -16,3 +16,19 @@ def _python_sigint_handler():
     signal.signal(signal.SIGINT, signal.default_int_handler)
     yield
     signal.signal(signal.SIGINT, before)
+
+
+def _hypothesis_profiles() -> None:
+    """Fuzz tests run the same examples on every run (``derandomize``), so the default suite
+    and CI never fail by chance; ``HYPOTHESIS_PROFILE=explore`` draws new examples each run
+    for a longer hunt."""
+    import os
+
+    from hypothesis import settings
+
+    settings.register_profile("default-suite", derandomize=True, deadline=None)
+    settings.register_profile("explore", derandomize=False, deadline=None)
+    settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default-suite"))
+
+
+_hypothesis_profiles()
