@@ -37,3 +37,15 @@ def test_perception_config_file(tmp_path):
         PerceptionConfig.load(tmp_path / "u.yaml")
     with pytest.raises(FileFormatError, match="config file not found"):
         PerceptionConfig.load(tmp_path / "none.yaml")
+
+
+def test_mark_incomplete_then_check_complete_refuses(tmp_path):
+    from pickpoint.files import INCOMPLETE_MARKER, check_complete, mark_incomplete
+
+    marker = mark_incomplete(tmp_path / "a" / "b", "being written")
+    assert marker == tmp_path / "a" / "b" / INCOMPLETE_MARKER
+    assert marker.read_text(encoding="utf-8") == "being written\n"
+    with pytest.raises(FileFormatError, match="incomplete"):
+        check_complete(tmp_path / "a" / "b")
+    marker.unlink()
+    check_complete(tmp_path / "a" / "b")

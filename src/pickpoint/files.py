@@ -7,7 +7,13 @@ from typing import Any
 
 from pickpoint.errors import FileFormatError
 
-__all__ = ["INCOMPLETE_MARKER", "check_complete", "read_structured_file", "read_yaml"]
+__all__ = [
+    "INCOMPLETE_MARKER",
+    "check_complete",
+    "mark_incomplete",
+    "read_structured_file",
+    "read_yaml",
+]
 
 
 def read_structured_file(path: str | Path, what: str = "file") -> Any:
@@ -61,6 +67,17 @@ def read_yaml(path: str | Path, what: str = "file") -> Any:
 #: output folder before the first file and removes after the last one. A folder that still has
 #: it was interrupted and must not be trained on or checked as if it were complete.
 INCOMPLETE_MARKER = ".pickpoint-incomplete"
+
+
+def mark_incomplete(folder: str | Path, note: str) -> Path:
+    """Create ``folder`` (and parents) with :data:`INCOMPLETE_MARKER` holding ``note``; a
+    writer calls this before its first file and removes the marker after its last one.
+    ``OSError`` propagates: each writer reports it with its own command and option."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    marker = folder / INCOMPLETE_MARKER
+    marker.write_text(note.rstrip("\n") + "\n", encoding="utf-8")
+    return marker
 
 
 def check_complete(folder: str | Path, what: str = "dataset") -> None:

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from pickpoint.cli import main
-from pickpoint.pipeline import HarvestPerception, HarvestResult
+from pickpoint.errors import CalibrationError
+from pickpoint.pipeline import HarvestPerception, HarvestResult, PerceptionConfig
 from pickpoint.pipeline.commands import run_detect
 from pickpoint.rgbd import CameraRig, RGBDFrame
 from tests.rgbd import bagwriter as bw
@@ -198,6 +199,21 @@ def test_an_opened_source_can_be_given(tmp_path, frames, untrained_ckpt):
     results, _ = run_detect(open_source(bag), tmp_path / "o", model=str(untrained_ckpt),
                             quiet=True)  # fmt: skip
     assert len(results) == 4
+    # an already loaded hand-eye is used as is, and still validated as a rigid motion
+    T = np.eye(4)
+    T[:3, 3] = [0.1, 0.0, 1.2]
+    low = PerceptionConfig(conf=0.001, imgsz=160)
+    results, _ = run_detect(open_source(bag), tmp_path / "o2", hand_eye=T,
+                            model=str(untrained_ckpt), config=low, quiet=True)  # fmt: skip
+    compared = 0
+    for r in results:
+        ok = np.isfinite(r.xyz_camera[:, 0])
+        np.testing.assert_allclose(r.xyz_base[ok], r.xyz_camera[ok] + T[:3, 3])
+        compared += int(ok.sum())
+    assert compared > 0
+    with pytest.raises(CalibrationError, match="T_base_camera rotation block is not orthonormal"):
+        run_detect(open_source(bag), tmp_path / "o3", hand_eye=np.diag([2.0, 3.0, 1.0, 1.0]),
+                   model=str(untrained_ckpt), quiet=True)  # fmt: skip
 
 
 def test_bag_info_prints_the_topics_and_a_detect_line(tmp_path, frames, capsys):

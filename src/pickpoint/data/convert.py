@@ -33,7 +33,7 @@ from pickpoint.data.formats import coco, labelme, voc, yolo_pose
 from pickpoint.data.formats.common import ClipCounts, ImageAnn, image_size, tolerance
 from pickpoint.data.split import SPLITS, parse_ratios, split_sources
 from pickpoint.errors import ConfigError, FileFormatError, PickpointError
-from pickpoint.files import INCOMPLETE_MARKER, check_complete
+from pickpoint.files import INCOMPLETE_MARKER, check_complete, mark_incomplete
 
 SOURCES = ("labelme", "coco", "voc", "yolo")
 TARGETS = ("yolo", "coco", "labelme", "voc")
@@ -279,11 +279,10 @@ def _prepare_out(out: Path, overwrite: bool, sources: Sequence[Path]) -> None:
         why = "holds an interrupted run" if (out / INCOMPLETE_MARKER).exists() else "is not empty"
         raise ConfigError(f"--out {out} {why}; choose a new folder or pass --overwrite")
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / INCOMPLETE_MARKER).write_text(
+        mark_incomplete(
+            out,
             "pickpoint convert is writing this folder (or was interrupted): do not use it; "
-            "run the conversion again with --overwrite\n",
-            encoding="utf-8",
+            "run the conversion again with --overwrite",
         )
         for name in _OUTPUTS if stale else ():
             p = out / name

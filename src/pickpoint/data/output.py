@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from pickpoint.errors import ConfigError, FileFormatError
-from pickpoint.files import INCOMPLETE_MARKER
+from pickpoint.files import INCOMPLETE_MARKER, mark_incomplete
 
 
 def _imwrite(path: Path, img: np.ndarray, level: int = 1) -> None:
@@ -57,11 +57,10 @@ def _mark_incomplete(out: Path) -> None:
     """Create ``out`` with :data:`INCOMPLETE_MARKER` in it, before any other file is written;
     :func:`write_dataset` removes the marker after its last file (``synth.yaml``)."""
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / INCOMPLETE_MARKER).write_text(
+        mark_incomplete(
+            out,
             "pickpoint synth is writing this folder (or was interrupted): do not train on it; "
-            "run `pickpoint synth --overwrite` to write it again\n",
-            encoding="utf-8",
+            "run `pickpoint synth --overwrite` to write it again",
         )
     except OSError as exc:
         raise FileFormatError(f"synth: cannot write to --out {out} ({exc})") from None

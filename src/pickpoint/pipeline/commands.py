@@ -14,9 +14,12 @@ import json
 import logging
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pickpoint.models.checkpoints import add_trust_argument, with_trust
+
+if TYPE_CHECKING:  # numpy is imported by the handlers (``pickpoint --help`` stays fast)
+    import numpy as np
 
 __all__ = ["DetectInterrupted", "register", "run_detect", "load_hand_eye", "print_summary"]
 
@@ -114,7 +117,7 @@ def run_detect(
     out: str | Path,
     depth: str | Path | None = None,
     rig: str | Path | None = None,
-    hand_eye: str | Path | None = None,
+    hand_eye: str | Path | np.ndarray | None = None,
     model: str = "default",
     config: Any = None,
     overlays: bool = True,
@@ -135,8 +138,9 @@ def run_detect(
     folder, a ROS 1/2 recording, ``realsense[:serial]``; the topic and frame arguments go to
     it), or an already opened :class:`~pickpoint.rgbd.sources.FrameSource`. The rig is
     ``rig`` when given, else the source's (``rig.yaml`` beside the frames, the recording's
-    ``CameraInfo``, the device); the hand-eye ``hand_eye`` when given, else the source's
-    (a recording's ``/tf`` with ``base_frame``).
+    ``CameraInfo``, the device); the hand-eye ``hand_eye`` (a file, or an already loaded
+    4x4, which ``HarvestPerception`` validates) when given, else the source's (a recording's
+    ``/tf`` with ``base_frame``).
 
     Returns ``(results, failures)`` with failures as ``(origin, message)``. A frame that fails
     for any reason (unreadable file or message, no depth for an RGB-D model, a PNG whose alpha
@@ -183,7 +187,10 @@ def run_detect(
     else:
         src = source
     rig_obj = src.rig
-    T = _load_hand_eye(hand_eye) if hand_eye else src.T_base_camera
+    if hand_eye is None:
+        T = src.T_base_camera
+    else:
+        T = _load_hand_eye(hand_eye) if isinstance(hand_eye, str | Path) else hand_eye
     perceive = HarvestPerception(model, rig_obj, T, config)
     try:
         total: int | None = len(src)
@@ -308,11 +315,11 @@ def _cmd_detect(args: argparse.Namespace) -> int:
         src = open_source(args.source, args.depth, args.color_topic, args.depth_topic,
                           args.info_topic, args.base_frame, args.camera_frame,
                           args.tolerance_ms, rig=args.rig)  # fmt: skip
-        T = _load_hand_eye(args.hand_eye) if args.hand_eye else None
-        with detect_sinks(src, T if T is not None else src.T_base_camera, args.write_bag,
-                          args.view, args.camera_frame, args.base_frame) as on_frame:  # fmt: skip
+        T = _load_hand_eye(args.hand_eye) if args.hand_eye else src.T_base_camera
+        with detect_sinks(src, T, args.write_bag, args.view, args.camera_frame,
+                          args.base_frame) as on_frame:  # fmt: skip
             results, failures = run_detect(
-                src, args.out, None, None, args.hand_eye, args.model, cfg, quiet=args.quiet,
+                src, args.out, None, None, T, args.model, cfg, quiet=args.quiet,
                 max_frames=args.max_frames, on_frame=on_frame,
             )  # fmt: skip
     except DetectInterrupted as exc:

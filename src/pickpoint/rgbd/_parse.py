@@ -19,9 +19,8 @@ from typing import Any
 import numpy as np
 
 from pickpoint.errors import CalibrationError
-from pickpoint.files import read_structured_file  # noqa: F401  (re-exported)
 
-__all__ = ["as_number", "as_numbers", "read_structured_file", "short"]
+__all__ = ["as_number", "as_numbers", "short"]
 
 
 def short(value: Any, limit: int = 80) -> str:

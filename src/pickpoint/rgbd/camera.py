@@ -17,7 +17,8 @@ import numpy as np
 import yaml
 
 from pickpoint.errors import CalibrationError, FileFormatError
-from pickpoint.rgbd._parse import as_number, as_numbers, read_structured_file, short
+from pickpoint.files import read_structured_file
+from pickpoint.rgbd._parse import as_number, as_numbers, short
 from pickpoint.rgbd.transforms import check_rigid_transform, realsense_extrinsics
 
 __all__ = ["Intrinsics", "CameraRig"]

@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 
 from pickpoint.errors import CalibrationError
-from pickpoint.rgbd._parse import as_number, as_numbers, read_structured_file, short
+from pickpoint.files import read_structured_file
+from pickpoint.rgbd._parse import as_number, as_numbers, short
 
 __all__ = [
     "MAX_TRANSLATION_M",

@@ -18,6 +18,7 @@ imported and registered on first use), e.g. ``--method mylab.methods:CentrePoint
 
 from __future__ import annotations
 
+import functools
 import importlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -129,9 +130,10 @@ class Method(ABC):
         self.config = config
         self.names = dict(names)
 
-    @property
+    @functools.cached_property
     def pickable_ids(self) -> tuple[int, ...]:
-        """Class ids of pickable targets (``config.pickable_names``, checked against names)."""
+        """Class ids of pickable targets (``config.pickable_names``, checked against names);
+        computed once per method object (``postprocess`` reads it every frame)."""
         unknown = set(self.config.pickable_names) - set(self.names.values())
         if unknown:
             raise ConfigError(
