@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-__all__ = ["run_core_demo", "run_harvest_demo", "register"]
+__all__ = ["run_core_demo", "run_fruit_demo", "run_harvest_demo", "register"]
 
 
 def run_core_demo(out_dir: str | Path = "runs/demo/core") -> dict[str, Path]:
@@ -110,8 +110,67 @@ def run_harvest_demo(
     return results, score, lines
 
 
+def run_fruit_demo(
+    out_dir: str | Path = "runs/demo-ctd", n_frames: int = 4, seed: int = 2026,
+    model: str = "default",
+):  # fmt: skip
+    """Seed 002 on fresh scenes: single ripe fruit with diameter, gripper opening and the
+    "closest fully exposed first" order, scored against the generator (docs/model-card-ctd.md).
+    Returns (results, score, lines)."""
+    import cv2
+
+    from pickpoint.data.synth import SceneGenerator
+    from pickpoint.eval.fruit_scoring import score_fruit_results
+    from pickpoint.pipeline import HarvestPerception, PerceptionConfig, draw_result
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    gen = SceneGenerator(seed=seed)
+    perceive = HarvestPerception(model, config=PerceptionConfig(method="ctd"))
+    results, frames, lines = [], [], []
+    with open(out / "results.jsonl", "w") as jsonl:
+        for i in range(n_frames):
+            synth = gen.frame(i)
+            frame = synth.rgbd_frame()
+            res = perceive(frame)
+            results.append(res)
+            frames.append(synth)
+            res.to_json(out / f"{res.frame_id}.json")
+            jsonl.write(res.to_json(indent=None) + "\n")
+            cv2.imwrite(str(out / f"{res.frame_id}.png"), draw_result(frame.color, res)[..., ::-1])
+            s = score_fruit_results([res], [synth])
+            exposed = int(res.attributes["x_fully_exposed"].sum()) if len(res) else 0
+            lines.append(
+                f"{res.frame_id}: {len(res)} ripe fruit ({exposed} judged fully exposed) vs "
+                f"{s.tp + s.fn} fully exposed labelled; P {s.precision:.2f} R {s.recall:.2f}; "
+                f"diameter error median {s.median('diameter_err_mm'):.1f} mm, centre "
+                f"{s.median('centre_err_mm'):.1f} mm; {sum(res.timings_ms.values()):.0f} ms"
+            )
+            for rank, k in enumerate(res.harvest_sequence[:3]):
+                x, y, z = res.xyz_camera[k] * 1000
+                d = res.attributes["diameter_m"][k] * 1000
+                g = res.attributes["gripper_opening_m"][k] * 1000
+                lines.append(f"    #{rank + 1} fruit at ({x:.0f}, {y:.0f}, {z:.0f}) mm, diameter "
+                             f"{d:.1f} mm, open the gripper to {g:.1f} mm")  # fmt: skip
+    return results, score_fruit_results(results, frames), lines
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
+    if args.method == "ctd":
+        out = Path(args.out if args.out != "runs/demo" else "runs/demo-ctd")
+        results, score, lines = run_fruit_demo(out, args.frames, args.seed, args.model)
+        print(f"pickpoint demo --method ctd: {len(results)} synthetic frames (seed {args.seed}), "
+              f"model {args.model} (seed 002, YOLOv7-tiny-CTD)")  # fmt: skip
+        for line in lines:
+            print("  " + line)
+        d = score.to_dict()
+        print(f"  overall (fully exposed ripe fruit): precision {d['precision']:.2f}, recall "
+              f"{d['recall']:.2f}; diameter error median {d['median_diameter_error_mm']:.1f} "
+              f"mm, centre {d['median_centre_error_mm']:.1f} mm over {score.tp} matched "
+              "fruit")  # fmt: skip
+        print(f"  overlays, JSON and results.jsonl in {out.resolve()}")
+        return 0
     results, score, lines = run_harvest_demo(out, args.frames, args.seed, args.model)
     print(f"pickpoint demo: {len(results)} synthetic frames (seed {args.seed}), model {args.model}")
     for line in lines:
@@ -132,5 +191,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     p.add_argument("--frames", type=int, default=4, help="number of scenes (default 4)")
     p.add_argument("--seed", type=int, default=2026, help="scene seed (default 2026)")
-    p.add_argument("--model", default="default", help="'default' or a .pt checkpoint")
+    p.add_argument("--model", default="default", help="'default' (the method's shipped model) "
+                   "or a .pt checkpoint")  # fmt: skip
+    p.add_argument("--method", choices=("starbl", "ctd"), default="starbl",
+                   help="starbl: bunches and their cutting point (seed 000, default); ctd: single "
+                   "ripe fruit with diameter and gripper opening (seed 002)")  # fmt: skip
     p.set_defaults(func=_cmd_demo)

@@ -204,9 +204,16 @@ def check_dataset(
             split_dirs = [img_root]
     else:
         raise FileFormatError(f"{root}: no such dataset folder or data.yaml")
+    detection = kpt_shape is None and yaml_path.is_file() and data.get("task") == "detect"
+    if detection:
+        kpt_shape = (0, 3)  # a detection set (pickpoint synth --task fruit): boxes only
     if kpt_shape is None:
-        raise ConfigError(f"{yaml_path}: field 'kpt_shape' missing (not a pose dataset?)")
-    kpt_shape = kpt_shape_of(tuple(kpt_shape))
+        raise ConfigError(
+            f"{yaml_path}: field 'kpt_shape' missing (not a pose dataset? a detection set "
+            "says task: detect)"
+        )
+    if not detection:
+        kpt_shape = kpt_shape_of(tuple(kpt_shape))
     if not names:
         raise ConfigError(f"{yaml_path}: no class names")
     defects: list[Defect] = []

@@ -50,8 +50,18 @@ def _synth(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         overwrite=args.overwrite,
         encoding=args.encoding,
+        task=args.task,
     )
     d = stats.to_dict()
+    if args.task == "fruit":
+        print(
+            f"wrote {d['images']} images from {d['frames']} frames to {args.out} "
+            f"(train/val/test {d['per_split']['train']}/{d['per_split']['val']}/"
+            f"{d['per_split']['test']}); ripe fruits: {d['ripe_targets']} labelled, "
+            f"{d['fully_exposed_targets']} fully exposed; "
+            f"{stats.frames / max(stats.seconds, 1e-9):.1f} frames/s"
+        )
+        return 0
     print(
         f"wrote {d['images']} images from {d['frames']} frames to {args.out} "
         f"(train/val/test {d['per_split']['train']}/{d['per_split']['val']}/"
@@ -124,7 +134,7 @@ def _convert(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "synth",
-        help="generate a synthetic RGB-D pose dataset with exact labels",
+        help="generate a synthetic RGB-D dataset (bunches or single fruits) with exact labels",
         description="Procedural greenhouse RGB-D scenes (seed 000 §2.1) written as an "
         "Ultralytics pose dataset plus raw ground truth. See docs/data.md.",
     )
@@ -138,6 +148,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="WIDTHxHEIGHT (default: the --params file's width/height, else 640x480)",
     )
     p.add_argument("--split", default="8:1:1", help="train:val:test ratios (default 8:1:1)")
+    p.add_argument(
+        "--task",
+        choices=("bunch", "fruit"),
+        default="bunch",
+        help="what is labelled: bunch = pickable/non-pickable bunches with their picking point "
+        "(seed 000, a pose dataset); fruit = one box per visible ripe fruit, with 3D centre, "
+        "diameter and 'fully exposed' in the ground truth (seed 002, a detection dataset)",
+    )
     p.add_argument(
         "--augment",
         choices=("none", "x5", "x7"),

@@ -7,7 +7,7 @@ frame's boxes and picking points, :func:`depth_preview` colour-maps its depth.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -49,13 +49,20 @@ def draw_labels(frame: SynthFrame) -> np.ndarray:
     return img
 
 
-def contact_sheet(frames: Sequence[SynthFrame], tile_w: int = 320, cols: int = 2) -> np.ndarray:
-    """Grid of (labelled colour | depth) pairs, RGB uint8."""
+def contact_sheet(
+    frames: Sequence[SynthFrame],
+    tile_w: int = 320,
+    cols: int = 2,
+    draw: Callable[[SynthFrame], np.ndarray] | None = None,
+) -> np.ndarray:
+    """Grid of (labelled colour | depth) pairs, RGB uint8; ``draw`` draws the labels
+    (default :func:`draw_labels`, the bunch task)."""
+    draw = draw or draw_labels
     tiles = []
     for f in frames:
         h, w = f.color.shape[:2]
         th = int(round(tile_w * h / w))
-        a = cv2.resize(draw_labels(f), (tile_w, th), interpolation=cv2.INTER_AREA)
+        a = cv2.resize(draw(f), (tile_w, th), interpolation=cv2.INTER_AREA)
         b = cv2.resize(depth_preview(f.depth_mm), (tile_w, th), interpolation=cv2.INTER_NEAREST)
         pair = np.concatenate([a, b], axis=1)
         cv2.putText(pair, f.frame_id, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1)

@@ -48,6 +48,13 @@ from pickpoint.data.contact_sheet import contact_sheet as contact_sheet
 from pickpoint.data.contact_sheet import depth_preview as depth_preview
 from pickpoint.data.contact_sheet import draw_labels as draw_labels
 from pickpoint.data.formats.common import ImageAnn
+from pickpoint.data.fruit_task import (
+    FRUIT_CLASS_NAMES,
+    draw_fruit_labels,
+    fruit_annotation,
+    fruit_targets,
+    fruit_task_entry,
+)
 from pickpoint.data.ground_truth import _r as _r
 from pickpoint.data.ground_truth import frame_annotation as frame_annotation
 from pickpoint.data.ground_truth import ground_truth as ground_truth
@@ -62,6 +69,8 @@ from pickpoint.files import INCOMPLETE_MARKER
 from pickpoint.progress import progress as progress_bar
 
 KPT_NAMES = ("p1",)  # the picking point (seed 000 Fig. 3)
+#: What ``--task`` can label: bunches with a picking point (seed 000) or single fruits (seed 002).
+TASKS = ("bunch", "fruit")
 
 
 @dataclass
@@ -73,6 +82,8 @@ class DatasetStats:
     non_pickable: int = 0
     unlabelled_bunches: int = 0
     fruits_visible: int = 0
+    ripe_targets: int = 0
+    fully_exposed_targets: int = 0
     ripeness: dict[str, int] = field(default_factory=dict)
     seconds: float = 0.0
 
@@ -90,6 +101,8 @@ class DatasetStats:
             "unlabelled_bunches": self.unlabelled_bunches,
             "labelled_bunches_per_frame": round(self.bunches_per_frame, 3),
             "fruits_visible": self.fruits_visible,
+            "ripe_targets": self.ripe_targets,
+            "fully_exposed_targets": self.fully_exposed_targets,
             "ripeness": dict(sorted(self.ripeness.items())),
         }
 
@@ -113,6 +126,7 @@ def write_dataset(
     sheet_frames: int = 6,
     overwrite: bool = False,
     encoding: str = "bgrd",
+    task: str = "bunch",
 ) -> DatasetStats:
     """Generate ``n`` frames into ``out`` (see the module docstring for the layout).
 
@@ -120,6 +134,10 @@ def write_dataset(
     (:func:`pickpoint.rgbd.encodings.encoding_names`: ``rgb``, ``bgrd``, ``ctd``); it is
     recorded with its channel count in ``data.yaml`` (``encoding:``, ``channels:``), and each
     4-channel image's marker names it. The raw colour/depth/ground truth do not depend on it.
+
+    ``task`` names what is labelled: ``bunch`` (seed 000: pickable / non-pickable bunches with
+    their picking point, a pose dataset) or ``fruit`` (seed 002: one box per visible ripe fruit,
+    a detection dataset without keypoints; :mod:`pickpoint.data.fruit_task`).
 
     ``out`` carries :data:`pickpoint.files.INCOMPLETE_MARKER` from before the first file until
     after the last one, so an interrupted run (Ctrl-C, a full disk) leaves a folder that
@@ -144,6 +162,13 @@ def write_dataset(
         raise ConfigError(f"synth: --n must be >= 1, got {n}")
     if augment not in ("none", "x5", "x7"):
         raise ConfigError(f"synth: --augment must be none, x5 or x7, got {augment!r}")
+    if task not in TASKS:
+        raise ConfigError(f"synth: --task must be one of {', '.join(TASKS)}, got {task!r}")
+    if task == "fruit" and augment == "x7":
+        raise ConfigError(
+            "synth: --augment x7 (seed 001 §2.3) relabels bunches by their picking point and "
+            "does not apply to --task fruit; use none or x5"
+        )
     if occluded_visibility not in (0, 1):
         raise ConfigError(
             f"synth: occluded keypoint visibility must be 0 or 1, got {occluded_visibility}"
@@ -153,6 +178,7 @@ def write_dataset(
     _prepare_out(out, overwrite)
     _mark_incomplete(out)
     gen = SceneGenerator(params, seed)
+    names, kpt_names = (FRUIT_CLASS_NAMES, ()) if task == "fruit" else (CLASS_NAMES, KPT_NAMES)
     ids = [gen.frame_id(i) for i in range(n)]
     split_of = split_sources(ids, ratios, seed)
     raw = out / "raw"
@@ -174,7 +200,11 @@ def write_dataset(
         for i, fid in enumerate(ids):
             frame = gen.frame(i)
             split = split_of[fid]
-            ann = frame_annotation(frame, occluded_visibility)
+            if task == "fruit":
+                targets = fruit_targets(frame, params)
+                ann = fruit_annotation(frame, params)
+            else:
+                ann = frame_annotation(frame, occluded_visibility)
             # raw ground truth
             # PNG encoding runs in a background thread (OpenCV releases the GIL) while the next
             # frame renders; file contents do not depend on the order, so bytes stay identical
@@ -188,6 +218,13 @@ def write_dataset(
                 )
             )
             gt = ground_truth(frame, split, seed, i)
+            if task == "fruit":
+                gt["task"] = "fruit"
+                gt["fruit_classes"] = list(FRUIT_CLASS_NAMES)
+                for entry, t in zip(gt["fruits"], targets, strict=True):
+                    entry["fruit_task"] = fruit_task_entry(t)
+                    stats.ripe_targets += t.labelled
+                    stats.fully_exposed_targets += t.labelled and t.fully_exposed
             (raw / f"{fid}.json").write_text(
                 json.dumps(gt, separators=(",", ":")), encoding="utf-8"
             )
@@ -195,7 +232,7 @@ def write_dataset(
             sample = Sample(frame.color, frame.depth_mm, ann)
             rng_aug = np.random.default_rng([seed, i, 1])
             if augment == "x5":
-                variants = augment_x5(sample, rng_aug, flip_idx)
+                variants = augment_x5(sample, rng_aug, None if task == "fruit" else flip_idx)
             elif augment == "x7":
                 variants = augment_x7(
                     sample, rng_aug, pickable_rule=(0, 1), keep_occluded=occluded_visibility == 1
@@ -234,7 +271,7 @@ def write_dataset(
                 d = out / "labelme" / split
                 d.mkdir(parents=True, exist_ok=True)
                 lm = labelme_fmt.to_labelme(
-                    ann, CLASS_NAMES, KPT_NAMES, image_path=f"../../raw/{fid}_color.png"
+                    ann, names, kpt_names, image_path=f"../../raw/{fid}_color.png"
                 )
                 (d / f"{fid}.json").write_text(json.dumps(lm, indent=1), encoding="utf-8")
             stats.frames += 1
@@ -269,24 +306,28 @@ def write_dataset(
         bar.close()
     write_data_yaml(
         out / "data.yaml",
-        CLASS_NAMES,
-        (1, 3),
-        flip_idx,
+        names,
+        None if task == "fruit" else (1, 3),
+        None if task == "fruit" else flip_idx,
         channels=enc.channels,
-        extra={"encoding": enc.name},
+        extra={"encoding": enc.name, "task": "detect" if task == "fruit" else "pose"},
     )
     if coco:
         (out / "annotations").mkdir(exist_ok=True)
         for s in SPLITS:
-            doc = coco_fmt.to_coco(coco_images[s], CLASS_NAMES, KPT_NAMES)
+            doc = coco_fmt.to_coco(coco_images[s], names, kpt_names)
             (out / "annotations" / f"{s}.json").write_text(json.dumps(doc), encoding="utf-8")
     if sheet and sheet_list:
-        _imwrite(out / "contact_sheet.png", contact_sheet(sheet_list)[..., ::-1], level=9)
+        draw = (lambda f: draw_fruit_labels(f, params)) if task == "fruit" else None
+        _imwrite(
+            out / "contact_sheet.png", contact_sheet(sheet_list, draw=draw)[..., ::-1], level=9
+        )
     stats.seconds = time.perf_counter() - t0
     meta = {
         "generator": "pickpoint.data.synth",
         "seed": seed,
         "n": n,
+        "task": task,
         "split": list(ratios),
         "augment": augment,
         "occluded_keypoint_visibility": occluded_visibility,

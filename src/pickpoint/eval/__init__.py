@@ -11,6 +11,18 @@ from typing import Any
 #: Public name -> defining submodule, imported on first access (PEP 562) so that the CLI's
 #: ``pickpoint.eval.commands`` registration does not pay for scikit-learn and SciPy.
 _LAZY = {
+    "PEER_NAMES": "torchvision_peers",
+    "YoloDetectionFolder": "torchvision_peers",
+    "build_peer": "torchvision_peers",
+    "load_peer_weights": "torchvision_peers",
+    "peer_complexity": "torchvision_peers",
+    "peer_latency_ms": "torchvision_peers",
+    "predict_peer": "torchvision_peers",
+    "train_peer": "torchvision_peers",
+    "FruitScore": "fruit_scoring",
+    "score_fruit_results": "fruit_scoring",
+    "detection_metrics": "seed002",
+    "nms_experiment": "seed002",
     "IOU_THRESHOLDS": "coco",
     "APResult": "coco",
     "average_precision": "coco",
@@ -41,6 +53,18 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
+    "PEER_NAMES",
+    "YoloDetectionFolder",
+    "build_peer",
+    "load_peer_weights",
+    "peer_complexity",
+    "peer_latency_ms",
+    "predict_peer",
+    "train_peer",
+    "FruitScore",
+    "score_fruit_results",
+    "detection_metrics",
+    "nms_experiment",
     "APResult",
     "Complexity",
     "DetectionCounts",

@@ -1,4 +1,5 @@
-"""``pickpoint experiment ablation|compare``: seed 000 Tables 1 and 2 on the user's data."""
+"""``pickpoint experiment``: seed 000 Tables 1 and 2 (``ablation``, ``compare``) and seed 002
+Tables 1 and 3 (``nms``, ``ctd-compare``) on the user's data."""
 
 from __future__ import annotations
 
@@ -12,8 +13,47 @@ from pickpoint.models.checkpoints import add_trust_argument, with_trust
 __all__ = ["register"]
 
 
+def _cmd_nms(args: argparse.Namespace) -> int:
+    """Seed 002 Table 1 measured: every NMS variant on the same candidates of one model."""
+    import json
+
+    from pickpoint.errors import ConfigError
+    from pickpoint.eval.dataset import load_split
+    from pickpoint.eval.efficiency import machine_description
+    from pickpoint.eval.seed002 import nms_experiment, nms_table, split_depths
+    from pickpoint.models import PickpointYOLO
+
+    if not args.model:
+        raise ConfigError("experiment nms: give the trained model with --model PATH.pt")
+    out = Path(args.out or "runs/experiment/nms").resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    split = load_split(args.data, args.split)
+    if not split.images:
+        raise ConfigError(f"{args.data}: the {args.split} split is empty")
+    model = PickpointYOLO(args.model, trust_checkpoint=args.trust_checkpoint)
+    records = nms_experiment(model, split, split_depths(split, args.data), args.imgsz,
+                             iou=args.iou)  # fmt: skip
+    command = "pickpoint " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    table = nms_table(records)
+    (out / "records.json").write_text(json.dumps(records, indent=2))
+    (out / "table.md").write_text(
+        f"# NMS variants (seed 002 Table 1, measured)\n\nCommand: `{command}`\n\n"
+        f"Machine: {machine_description()}\n\n{table}"
+    )
+    print(table)
+    print(f"report: {out / 'table.md'}")
+    return 0
+
+
 def _cmd(args: argparse.Namespace) -> int:
     from pickpoint.errors import ConfigError
+
+    if args.kind == "nms":
+        return _cmd_nms(args)
+    if args.kind == "ctd-compare":
+        from pickpoint.eval.ctd_compare import run_ctd_compare
+
+        return run_ctd_compare(args)
     from pickpoint.eval.dataset import absolute_data_yaml, load_split
     from pickpoint.eval.efficiency import machine_description
     from pickpoint.eval.experiments import (
@@ -81,8 +121,18 @@ def _cmd(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("experiment", help="train + evaluate the papers' tables")
-    p.add_argument("kind", choices=["ablation", "compare"])
-    p.add_argument("--data", required=True, help="Ultralytics pose data.yaml (4-channel images)")
+    p.add_argument("kind", choices=["ablation", "compare", "nms", "ctd-compare"],
+                   help="ablation / compare: seed 000 Tables 1-2; nms: seed 002 Table 1 on one "
+                   "trained model; ctd-compare: seed 002 Table 3")  # fmt: skip
+    p.add_argument("--data", required=True, help="Ultralytics data.yaml (ablation/compare: pose, "
+                   "4-channel; nms: the seed 002 detection set with raw/ depth; ctd-compare: the "
+                   "ctd-encoded set, with --data-rgb and --data-rgbd beside it)")  # fmt: skip
+    p.add_argument("--data-rgb", help="ctd-compare: the same frames in the rgb encoding")
+    p.add_argument("--data-rgbd", help="ctd-compare: the same frames in the bgrd encoding")
+    p.add_argument("--model", help="nms: the trained detector (.pt)")
+    p.add_argument("--split", default="test", help="nms: split to score (default test)")
+    p.add_argument("--iou", type=float, default=0.5, help="nms / ctd-compare: the NMS "
+                   "threshold T (default 0.5)")  # fmt: skip
     p.add_argument("--models", nargs="+", default=None, help="compare: model names")
     p.add_argument("--epochs", type=int, default=100)
     p.add_argument("--imgsz", type=int, default=640)

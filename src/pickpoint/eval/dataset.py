@@ -76,10 +76,11 @@ class SplitData:
 
 
 def load_split(data_yaml: str | Path, split: str = "test") -> SplitData:
-    """Images and YOLO-pose labels of ``split`` (``train``/``val``/``test``)."""
+    """Images and YOLO labels of ``split`` (``train``/``val``/``test``): pose labels when the
+    data.yaml has ``kpt_shape``, detection labels (boxes only) when it has none."""
     from ultralytics.data.utils import img2label_paths
 
-    from pickpoint.data.formats.yolo_pose import read_labels
+    from pickpoint.data.formats.yolo_pose import DETECTION, read_labels
 
     data, root = resolve_data_yaml(data_yaml)
     if split not in data:
@@ -91,7 +92,9 @@ def load_split(data_yaml: str | Path, split: str = "test") -> SplitData:
     names = (
         dict(enumerate(names)) if isinstance(names, list) else {int(k): v for k, v in names.items()}
     )
-    kpt_shape = tuple(data.get("kpt_shape", (1, 3)))
+    # a detection dataset (no kpt_shape) has boxes only: zero keypoints per object
+    detection = "kpt_shape" not in data
+    kpt_shape = (0, 3) if detection else tuple(data["kpt_shape"])
     images = sorted(p for p in img_dir.iterdir() if p.suffix.lower() in _IMG)
     gts = []
     for p, label in zip(images, map(Path, img2label_paths([str(p) for p in images])), strict=True):
@@ -99,7 +102,7 @@ def load_split(data_yaml: str | Path, split: str = "test") -> SplitData:
         if not label.is_file():
             gts.append(Instances.empty(kpt_shape[0]))
             continue
-        ann = read_labels(label, w, h, kpt_shape)
+        ann = read_labels(label, w, h, DETECTION if detection else kpt_shape)
         if not ann.objects:
             gts.append(Instances.empty(kpt_shape[0]))
             continue

@@ -299,11 +299,14 @@ def print_summary(results, failures, out: Path, stream=None, total: int | None =
 
 
 def _cmd_detect(args: argparse.Namespace) -> int:
-    from pickpoint.pipeline.config import PerceptionConfig
+    from pickpoint.pipeline.config import PerceptionConfig, parse_method_options
 
     cfg = PerceptionConfig.load(args.config) if args.config else PerceptionConfig()
     given = (("imgsz", args.imgsz), ("conf", args.conf), ("method", args.method))
     overrides = {k: v for k, v in given if v is not None}
+    if args.method_option:
+        overrides["method_options"] = {**(cfg.method_options or {}),
+                                       **parse_method_options(args.method_option)}  # fmt: skip
     if overrides:
         cfg = PerceptionConfig.from_dict({**cfg.to_dict(), **overrides})
     from pickpoint.pipeline.sinks import detect_sinks
@@ -376,6 +379,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--method", help="post-processing method (default: the one the model names; "
                    "a registered name or module:Class, docs/decisions.md 'Methods')")  # fmt: skip
+    p.add_argument("--method-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="a setting of the method, repeatable (ctd: nms=cwd, classness=replace, "
+                   "input_mode=patch ...; docs/seed002.md)")  # fmt: skip
     g = p.add_argument_group("recordings (ROS 1/2 bags, MCAP) and cameras")
     g.add_argument("--color-topic", help="colour image topic (Image or CompressedImage)")
     g.add_argument("--depth-topic", help="depth image topic (16UC1, 32FC1, compressedDepth)")

@@ -13,7 +13,7 @@ from pickpoint.errors import ConfigError
 from pickpoint.files import read_yaml
 from pickpoint.rgbd.encode import FAR_MM, NEAR_MM
 
-__all__ = ["PerceptionConfig"]
+__all__ = ["PerceptionConfig", "parse_method_options"]
 
 
 @dataclass(frozen=True)
@@ -48,6 +48,9 @@ class PerceptionConfig:
         method: the post-processing method (:mod:`pickpoint.pipeline.methods`), a registered
             name or ``module:Class``; ``None`` takes the one the model names (its YAML's
             ``method:``; ``starbl`` for one-keypoint pose models).
+        method_options: settings of the method, a mapping checked by the method itself (e.g.
+            :class:`pickpoint.pipeline.methods.ctd.CTDOptions` for ``ctd``: ``nms``,
+            ``classness``, ``input_mode``...); ``None`` takes the method's defaults.
     """
 
     near_mm: float = NEAR_MM
@@ -66,6 +69,7 @@ class PerceptionConfig:
     pickable_names: tuple[str, ...] = ("pickable",)
     device: str = "cpu"
     method: str | None = None
+    method_options: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         self._check_types()
@@ -154,6 +158,11 @@ class PerceptionConfig:
             raise fail("ordering", "a strategy name (text)")
         if self.method is not None and not isinstance(self.method, str):
             raise fail("method", "a method name (text) or null")
+        opts = self.method_options
+        if opts is not None:
+            if not isinstance(opts, Mapping) or not all(isinstance(k, str) for k in opts):
+                raise fail("method_options", "a mapping of option names to values, or null")
+            object.__setattr__(self, "method_options", dict(opts))
         names = self.pickable_names
         if isinstance(names, str | bytes) or not isinstance(names, list | tuple):
             raise fail("pickable_names", "a list of class names")
@@ -173,6 +182,8 @@ class PerceptionConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["pickable_names"] = list(self.pickable_names)
+        if self.method_options is not None:
+            d["method_options"] = dict(self.method_options)
         return d
 
     @classmethod
@@ -214,3 +225,20 @@ def _show(value: Any, limit: int = 60) -> str:
     """Short ``repr`` for messages (a YAML value can be a long list)."""
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def parse_method_options(items: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` texts -> a mapping, each value read as YAML (``nms=cwd``, ``patch_px=128``,
+    ``patch_scale=null``); a text without ``=`` is refused naming it."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--method-option {item!r}: expected KEY=VALUE, e.g. nms=cwd")
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise ConfigError(f"--method-option {item!r}: the value is not valid YAML") from None
+    return out

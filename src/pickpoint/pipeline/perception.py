@@ -24,7 +24,13 @@ import numpy as np
 
 from pickpoint.errors import CalibrationError, ConfigError, PickpointError, ShapeError
 from pickpoint.pipeline.config import PerceptionConfig
-from pickpoint.pipeline.methods import Method, MethodOutput, get_method, method_for_model
+from pickpoint.pipeline.methods import (
+    FrameInputs,
+    Method,
+    MethodOutput,
+    get_method,
+    method_for_model,
+)
 from pickpoint.pipeline.ordering import order_targets
 from pickpoint.pipeline.result import HarvestResult
 from pickpoint.pipeline.spatial import box_depth_m, duplicates, point_depth_m
@@ -68,15 +74,17 @@ def model_channels(model: Any) -> int:
     raise ConfigError("cannot tell the model's input channels")
 
 
-def _load_model(model: Any, trust_checkpoint: bool = False) -> tuple[Any, str]:
+def _load_model(
+    model: Any, trust_checkpoint: bool = False, method: str | None = None
+) -> tuple[Any, str]:
     if isinstance(model, str | Path):
         from pickpoint.models import PickpointYOLO
 
         text = str(model)
-        if text == "default":
-            from pickpoint.pipeline.weights import default_weights
+        if text == "default":  # the shipped model of the method (StarBL-YOLO without one)
+            from pickpoint.pipeline.weights import SHIPPED_WEIGHTS, default_weights
 
-            text = str(default_weights())
+            text = str(default_weights(method if method in SHIPPED_WEIGHTS else None))
         yolo = PickpointYOLO(text, trust_checkpoint=trust_checkpoint)
         return yolo, Path(text).stem if text.endswith(".pt") else text
     name = getattr(model, "model_name", None) or type(model).__name__
@@ -95,7 +103,9 @@ class HarvestPerception:
 
     Args:
         model: an Ultralytics ``YOLO`` pose model, a checkpoint path, a packaged model name, or
-            ``"default"`` for the shipped synthetic-data StarBL-YOLO.
+            ``"default"`` for the shipped synthetic-data model of the method (StarBL-YOLO
+            unless ``method``/``config.method`` names another with shipped weights, e.g.
+            ``ctd``: YOLOv7-tiny-CTD).
         rig: camera rig used when a frame carries none; its colour size must match the frames.
             Without any rig there is no 3D: the first such frame issues one
             :class:`NoRigWarning` per instance.
@@ -123,7 +133,10 @@ class HarvestPerception:
         method: str | type[Method] | None = None,
     ) -> None:
         self.config = config or PerceptionConfig()
-        self.model, self.model_name = _load_model(model, trust_checkpoint)
+        wanted = method if isinstance(method, str) else getattr(method, "name", None)
+        self.model, self.model_name = _load_model(
+            model, trust_checkpoint, wanted or self.config.method
+        )
         self.channels = model_channels(self.model)
         self.encoding: Encoding = encoding_of_model(self.model)
         if self.encoding.channels != self.channels:
@@ -208,10 +221,16 @@ class HarvestPerception:
         t0 = time.perf_counter()
         x, depth, rig = self.prepare(frame)
         t1 = time.perf_counter()
-        pred = self.method.predict(self.model, x, self.imgsz)
+        inputs = None
+        if self.method.needs_frame:
+            color = frame.registered().color if isinstance(frame, RGBDFrame) else None
+            inputs = FrameInputs(color, depth, rig)
+            pred = self.method.predict(self.model, x, self.imgsz, frame=inputs)
+        else:
+            pred = self.method.predict(self.model, x, self.imgsz)
         t2 = time.perf_counter()
         fid = frame_id if frame_id is not None else getattr(frame, "frame_id", "")
-        result = self.postprocess(pred, depth, rig, x.shape[1], x.shape[0], fid)
+        result = self.postprocess(pred, depth, rig, x.shape[1], x.shape[0], fid, inputs)
         result.timings_ms = {
             "encode": (t1 - t0) * 1e3,
             "model": (t2 - t1) * 1e3,
@@ -227,13 +246,17 @@ class HarvestPerception:
         width: int,
         height: int,
         frame_id: str = "",
+        inputs: FrameInputs | None = None,
     ) -> HarvestResult:
         """Ultralytics ``Results`` (+ registered depth, rig) -> :class:`HarvestResult`."""
         t0 = time.perf_counter()
         if rig is None and depth_mm is not None and not self._warned_no_rig:
             self._warned_no_rig = True
             warnings.warn(f"HarvestPerception: {NO_RIG_MESSAGE}", NoRigWarning, stacklevel=3)
-        out = self.method.postprocess(pred)
+        if self.method.needs_frame:
+            out = self.method.postprocess(pred, frame=inputs or FrameInputs(None, depth_mm, rig))
+        else:
+            out = self.method.postprocess(pred)
         if out.points_xy.shape[1] != len(self.point_names):
             raise ShapeError(
                 f"method {self.method.name!r} returned {out.points_xy.shape[1]} points per "
@@ -260,11 +283,15 @@ class HarvestPerception:
         xy = out.points_xy
         has = np.isfinite(xy[..., 0])  # (N, P)
         depth = np.full((n, p), np.nan, np.float32)
+        given = out.points_depth_m  # depths the method measured itself (NaN: measure here)
         xyz = np.full((n, p, 3), np.nan)
         if depth_mm is not None:
             for i in range(n):  # a handful of targets and points per frame, not pixels
                 for j in np.flatnonzero(has[i]):
-                    depth[i, j] = point_depth_m(depth_mm, xy[i, j], cfg)
+                    if given is not None and np.isfinite(given[i, j]):
+                        depth[i, j] = given[i, j]
+                    else:
+                        depth[i, j] = point_depth_m(depth_mm, xy[i, j], cfg)
                 if not has[i, k]:  # no primary point: the box depth, for the distance filter
                     depth[i, k] = box_depth_m(depth_mm, out.xyxy[i], cfg)
             if rig is not None:
@@ -282,6 +309,8 @@ class HarvestPerception:
         dist = np.linalg.norm(xyz[:, k], axis=1).astype(np.float32)
         sel = np.flatnonzero(keep)
         good = finite[:, k]
+        if out.actionable is not None:
+            good = good & out.actionable
         order = order_targets(
             (pick & good)[sel], xyz[sel, k], xyz_base[sel, k], xy[sel, k], cfg.ordering
         )

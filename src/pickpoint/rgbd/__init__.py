@@ -35,6 +35,14 @@ from pickpoint.rgbd.encodings import (
     write_encoded_image,
 )
 from pickpoint.rgbd.frame import RGBDFrame, depth_to_mm, read_color, read_depth, write_depth
+from pickpoint.rgbd.fruit import (
+    FRUIT_METHODS,
+    ClassnessTerms,
+    FruitGeometry,
+    classness,
+    classness_terms,
+    fruit_geometry,
+)
 from pickpoint.rgbd.geometry import (
     back_project,
     box_depth,
@@ -58,7 +66,13 @@ from pickpoint.rgbd.roi import (
 from pickpoint.rgbd.transforms import check_rigid_transform, load_hand_eye
 
 __all__ = [
+    "FRUIT_METHODS",
     "CameraRig",
+    "ClassnessTerms",
+    "FruitGeometry",
+    "classness",
+    "classness_terms",
+    "fruit_geometry",
     "Encoding",
     "FAR_MM",
     "Intrinsics",

@@ -35,6 +35,17 @@ def _f(v: float) -> str:
 EPS = 1e-6
 
 
+class _Detection:
+    """The ``kpt_shape`` of a detection dataset: class and box only, no keypoint columns."""
+
+    def __repr__(self) -> str:
+        return "DETECTION"
+
+
+#: ``kpt_shape`` of a detection dataset (no keypoints): pass it to :func:`read_labels`.
+DETECTION = _Detection()
+
+
 def kpt_shape_of(kpt_shape: Any, where: str = "kpt_shape") -> tuple[int, int]:
     """Validate ``[K, D]``: ``K >= 1`` keypoints of ``D`` in (2, 3) values -> ``(K, D)``."""
     try:
@@ -120,8 +131,9 @@ def parse_line(
     Values are normalised to the image; the de-normalised object is validated like every
     reader's (:func:`~pickpoint.data.formats.common.validate_object`, round-off tolerance
     :data:`EPS` of the image size). Returns ``None`` only when ``clip`` dropped the object.
+    ``kpt_shape=DETECTION`` reads a detection label (5 columns, no keypoints).
     """
-    k, d = kpt_shape_of(kpt_shape)
+    k, d = (0, 3) if kpt_shape is DETECTION else kpt_shape_of(kpt_shape)
     width, height = image_size(width, where, "width"), image_size(height, where, "height")
     if not isinstance(line, str):
         raise FileFormatError(f"{where}: expected a text line, got {type(line).__name__}")
@@ -162,7 +174,7 @@ def read_labels(
     path: str | Path,
     width: int,
     height: int,
-    kpt_shape: Sequence[int],
+    kpt_shape: Sequence[int] | _Detection,
     file_name: str = "",
     clip: bool = False,
     n_classes: int | None = None,
@@ -170,7 +182,8 @@ def read_labels(
     """Read a label file into an :class:`ImageAnn` (image size needed to de-normalise).
 
     Every line is validated (:func:`parse_line`); with ``clip`` out-of-image geometry is clipped
-    and counted in ``ImageAnn.clipped`` instead of refused.
+    and counted in ``ImageAnn.clipped`` instead of refused. ``kpt_shape`` :data:`DETECTION`
+    reads detection labels (class and box only).
     """
     path = Path(path)
     try:
@@ -189,7 +202,7 @@ def read_labels(
 def write_data_yaml(
     path: str | Path,
     names: Sequence[str],
-    kpt_shape: Sequence[int] = (1, 3),
+    kpt_shape: Sequence[int] | None = (1, 3),
     flip_idx: Sequence[int] | None = None,
     channels: int = 4,
     splits: Sequence[str] = ("train", "val", "test"),
@@ -201,16 +214,23 @@ def write_data_yaml(
     against the yaml's own folder, so the dataset can be moved. (``path: .`` would mean the
     *current working directory* to Ultralytics, and a relative ``path`` that does not exist is
     taken relative to its global ``datasets_dir``.)
+
+    ``kpt_shape=None`` writes a detection dataset (no ``kpt_shape`` / ``flip_idx`` keys).
     """
     import yaml
 
+    data: dict[str, Any] = {s: f"images/{s}" for s in splits}
+    if kpt_shape is None:
+        data.update({"channels": int(channels), "names": dict(enumerate(names))})
+        data.update(extra or {})
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+        return path
     k = int(kpt_shape[0])
     flip = list(range(k)) if flip_idx is None else [int(i) for i in flip_idx]
     if sorted(flip) != list(range(k)):
         raise ConfigError(f"flip_idx {flip} is not a permutation of the {k} keypoints")
-    data: dict[str, Any] = {}
-    for s in splits:
-        data[s] = f"images/{s}"
     data.update(
         {
             "channels": int(channels),

@@ -1,13 +1,15 @@
 """Per-seed post-processing plug-ins of :class:`pickpoint.pipeline.HarvestPerception`.
 
-One module per seed; each registers itself. Today: ``starbl`` (seed 000). See
+One module per seed; each registers itself. Today: ``starbl`` (seed 000) and ``ctd``
+(seed 002). See
 :mod:`pickpoint.pipeline.methods.base` for the interface and for methods defined outside
 pickpoint.
 """
 
-from pickpoint.pipeline.methods import starbl  # noqa: F401  (registers "starbl")
+from pickpoint.pipeline.methods import ctd, starbl  # noqa: F401  (register themselves)
 from pickpoint.pipeline.methods.base import (
     METHODS,
+    FrameInputs,
     Method,
     MethodOutput,
     get_method,
@@ -17,6 +19,7 @@ from pickpoint.pipeline.methods.base import (
 )
 
 __all__ = [
+    "FrameInputs",
     "METHODS",
     "Method",
     "MethodOutput",

@@ -32,6 +32,7 @@ if TYPE_CHECKING:
     from pickpoint.pipeline.config import PerceptionConfig
 
 __all__ = [
+    "FrameInputs",
     "METHODS",
     "Method",
     "MethodOutput",
@@ -40,6 +41,17 @@ __all__ = [
     "method_names",
     "register_method",
 ]
+
+
+@dataclass(frozen=True)
+class FrameInputs:
+    """What the driver knows of a frame besides the network input, for methods that need it
+    (``Method.needs_frame``): ``color`` (H, W, 3) uint8 RGB, ``depth_mm`` (H, W) uint16
+    registered to colour (None without depth), ``rig`` (None without calibration)."""
+
+    color: np.ndarray | None
+    depth_mm: np.ndarray | None
+    rig: Any = None
 
 
 @dataclass
@@ -55,6 +67,12 @@ class MethodOutput:
         attributes: per-target extras (``HarvestResult`` attribute names), each (N,) or (N, k).
         counts: per-frame counts (e.g. unripe fruit for yield), str -> int.
         clusters: per-frame groups of detection indices, ``{"id": int, "members": [...]}``.
+        points_depth_m: (N, P) float32 depth of each point measured by the method itself (e.g.
+            a fruit's centre behind its surface, seed 002); NaN (or ``None`` for all) lets the
+            shared 3D stage measure the depth at the point.
+        actionable: (N,) bool, targets the robot may act on now (e.g. only fully exposed
+            fruit, seed 002 §2.4); ``None`` = every pickable target. Others are reported but
+            get no place in the harvest order.
     """
 
     class_id: np.ndarray
@@ -65,6 +83,8 @@ class MethodOutput:
     attributes: dict[str, Any] = field(default_factory=dict)
     counts: dict[str, int] = field(default_factory=dict)
     clusters: list[dict[str, Any]] = field(default_factory=list)
+    points_depth_m: np.ndarray | None = None
+    actionable: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.class_id = np.asarray(self.class_id, np.int64).reshape(-1)
@@ -79,6 +99,19 @@ class MethodOutput:
                 f"MethodOutput: points_xy must be (N, P, 2) and points_conf (N, P) with N = {n}, "
                 f"got {self.points_xy.shape} and {self.points_conf.shape}"
             )
+        if self.points_depth_m is not None:
+            self.points_depth_m = np.asarray(self.points_depth_m, np.float32)
+            if self.points_depth_m.shape != (n, p):
+                raise ShapeError(
+                    f"MethodOutput: points_depth_m must be (N, P) = ({n}, {p}), got "
+                    f"{self.points_depth_m.shape}"
+                )
+        if self.actionable is not None:
+            self.actionable = np.asarray(self.actionable, bool).reshape(-1)
+            if self.actionable.shape != (n,):
+                raise ShapeError(
+                    f"MethodOutput: actionable must be (N,) = ({n},), got {self.actionable.shape}"
+                )
 
     @classmethod
     def empty(cls, num_points: int) -> MethodOutput:
@@ -102,6 +135,8 @@ class MethodOutput:
             {k: np.asarray(v)[keep] for k, v in self.attributes.items()},
             dict(self.counts),
             list(self.clusters),
+            None if self.points_depth_m is None else self.points_depth_m[keep],
+            None if self.actionable is None else self.actionable[keep],
         )
 
 
@@ -114,6 +149,8 @@ class Method(ABC):
         primary_point: the point the robot acts on (must be in ``point_names``).
         task: the Ultralytics task the method expects (``"pose"`` or ``"detect"``).
         cites: the seed sections implemented, for docs and errors.
+        needs_frame: when True, ``predict`` and ``postprocess`` also get the frame's colour,
+            depth and rig as a :class:`FrameInputs` (keyword ``frame``).
 
     Args:
         config: the pipeline's :class:`~pickpoint.pipeline.PerceptionConfig`.
@@ -125,6 +162,7 @@ class Method(ABC):
     primary_point: ClassVar[str]
     task: ClassVar[str] = "pose"
     cites: ClassVar[str] = ""
+    needs_frame: ClassVar[bool] = False
 
     def __init__(self, config: PerceptionConfig, names: dict[int, str]) -> None:
         self.config = config
