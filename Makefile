@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench lint venv clean default-model
+.PHONY: demo test bench lint venv clean default-model ctd-model
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -44,6 +44,20 @@ default-model: $(STAMP)
 	cp runs/train/default-s0-ft/weights/best.pt src/pickpoint/weights/starbl-yolo-synth.pt
 	$(BIN)/python scripts/model_card.py src/pickpoint/weights/starbl-yolo-synth.pt \
 	    --train-run runs/train/default-s0-ft
+
+# Retrain the shipped seed 002 model exactly as docs/model-card-ctd.md records (CPU: about 75 min).
+CTD_DS := datasets/fruit-s0
+ctd-model: $(STAMP)
+	$(BIN)/pickpoint synth --task fruit --encoding ctd --out $(CTD_DS) --n 500 --seed 0 \
+	    --size 640x480 --overwrite --quiet
+	$(BIN)/pickpoint train --model yolov7-tiny-ctd --data $(CTD_DS)/data.yaml --epochs 40 \
+	    --imgsz 320 --batch 8 --workers 2 --seed 0 --project $(CURDIR)/runs/train --name ctd-s0 \
+	    --set cache=ram --set close_mosaic=10 --set plots=False --set nbs=8 --set exist_ok=True
+	mkdir -p src/pickpoint/weights
+	$(BIN)/python scripts/ctd_operating_point.py runs/train/ctd-s0/weights/best.pt \
+	    --out src/pickpoint/weights/yolov7-tiny-ctd-synth.pt
+	$(BIN)/python scripts/ctd_model_card.py src/pickpoint/weights/yolov7-tiny-ctd-synth.pt \
+	    --train-run runs/train/ctd-s0
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info src/*.egg-info

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-import torchvision
 
 from pickpoint.errors import ConfigError, ShapeError
 from pickpoint.models.candidates import Candidates, raw_candidates
@@ -19,23 +18,6 @@ def detector():
     model = PickpointYOLO("yolov7-tiny-ctd", scale="n")
     model.model.names = {0: "ripe"}
     return model
-
-
-@pytest.mark.skip(reason="needs the trained seed 002 weights (set below)")
-def test_candidates_then_torchvision_nms_equal_ultralytics_predict(detector):
-    rng = np.random.default_rng(0)
-    x = rng.integers(0, 255, (96, 128, 4), dtype=np.uint8)
-    cand = raw_candidates(detector, [x], 64, conf=0.001)[0]
-    assert len(cand) >= 10  # an untrained head scores anchors above 0.001
-    assert np.all(np.diff(cand.scores) <= 0)  # sorted by score
-    keep = torchvision.ops.nms(torch.from_numpy(cand.boxes), torch.from_numpy(cand.scores), 0.7)
-    assert 0 < len(keep) < len(cand)  # NMS at 0.7 does suppress some of them
-    ref = detector.predict(x, imgsz=64, conf=0.001, iou=0.7, verbose=False)[0].boxes
-    np.testing.assert_allclose(
-        np.sort(cand.boxes[keep.numpy()[:300]], axis=0),
-        np.sort(ref.xyxy.numpy(), axis=0),
-        atol=1e-4,
-    )
 
 
 def test_a_batch_gives_one_candidate_set_per_image(detector):

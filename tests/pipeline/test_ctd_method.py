@@ -193,3 +193,26 @@ def test_predict_without_depth_is_refused():
     method = CTD(PerceptionConfig(method="ctd"), {0: "ripe"})
     with pytest.raises(ConfigError, match="method 'ctd' .* needs depth"):
         method.predict(MarkerDetector(), np.zeros((8, 8, 4), np.uint8), 32, frame=None)
+
+
+def test_method_output_checks_method_depths_and_actionable_flags():
+    from pickpoint.errors import ShapeError
+    from pickpoint.pipeline.methods import MethodOutput
+
+    args = (np.zeros(2), np.ones(2), np.zeros((2, 4)), np.zeros((2, 1, 2)), np.ones((2, 1)))
+    out = MethodOutput(*args, points_depth_m=[[0.5], [np.nan]], actionable=[True, False])
+    kept = out.select(np.array([False, True]))
+    assert np.isnan(kept.points_depth_m[0, 0]) and kept.actionable.tolist() == [False]
+    with pytest.raises(ShapeError, match=r"points_depth_m must be \(N, P\) = \(2, 1\)"):
+        MethodOutput(*args, points_depth_m=np.zeros(2))
+    with pytest.raises(ShapeError, match=r"actionable must be \(N,\) = \(2,\)"):
+        MethodOutput(*args, actionable=[True])
+
+
+def test_a_method_without_shipped_weights_names_the_shipped_ones():
+    from pickpoint.errors import FileFormatError
+    from pickpoint.pipeline.weights import default_weights
+
+    with pytest.raises(FileFormatError, match=r"method 'scm' ships no trained model \(shipped: "
+                       r"\['ctd', 'starbl'\]\)"):  # fmt: skip
+        default_weights("scm")

@@ -5,14 +5,15 @@
 #     L, a, b and the normal-angle code inside the Lab/depth ROI (pickpoint.rgbd.ctd_input).
 # (2) No "Objectness" output: Ultralytics' anchor-free Detect head has none (box + class only),
 #     matching §2.2.5 (2). Classness (Eq. 10) and CWD-NMS (Eq. 11) are post-processing
-#     steps, not layers, and are NOT implemented yet: this network's boxes go through
-#     Ultralytics' standard NMS today. 1 class (cherry tomato).
+#     steps, not layers: the `ctd` method (pickpoint.pipeline.methods.ctd, docs/seed002.md)
+#     applies them to this network's raw candidates. 1 class (ripe cherry tomato).
 # Scale s is YOLOv7-tiny's own width (1.0); n halves it.
 
 nc: 1 # cherry tomato
 channels: 4
 input_order: LabN # network tensor channel order: L, a, b, normal-angle code
 input_encoding: ctd # pickpoint.rgbd.encodings: Lab + masked normal angle (seed 002 §2.2.5 (1))
+method: ctd # pickpoint.pipeline.methods: Classness, CWD-NMS, diameter (seed 002 §2.2.5, §2.4)
 activation: nn.LeakyReLU(0.1)
 scales: # [depth, width, max_channels]
   s: [1.00, 1.00, 1024]

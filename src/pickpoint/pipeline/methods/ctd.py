@@ -70,6 +70,7 @@ class CTDOptions:
         geometry: diameter / centre estimator of :func:`pickpoint.rgbd.fruit.fruit_geometry`.
         grip_margin_m: added to the diameter for the gripper opening (§2.4: about 1 cm).
         exposed_min_aspect, exposed_max_front: thresholds of :func:`exposure`.
+        min_score: final score threshold (after Classness); ``None`` = ``PerceptionConfig.conf``.
     """
 
     input_mode: str = "patch"
@@ -86,6 +87,7 @@ class CTDOptions:
     grip_margin_m: float = 0.01
     exposed_min_aspect: float = 0.8
     exposed_max_front: float = 0.1
+    min_score: float | None = None
 
     def __post_init__(self) -> None:
         from pickpoint.models.nms import NMS_METHODS  # torch: imported when a CTD is built
@@ -123,6 +125,11 @@ class CTDOptions:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not lo <= v <= hi:
                 raise ConfigError(f"ctd method option {name}: expected {lo}..{hi}, got {v!r}")
+        m = self.min_score
+        if m is not None and (
+            isinstance(m, bool) or not isinstance(m, int | float) or not 0 <= m <= 1
+        ):
+            raise ConfigError(f"ctd method option min_score: expected 0..1 or null, got {m!r}")
         s = self.patch_scale
         if s is not None and (
             isinstance(s, bool) or not isinstance(s, int | float) or not 0.05 <= s <= 4
@@ -201,6 +208,20 @@ class CTD(Method):
         super().__init__(config, names)
         self.options = CTDOptions.from_mapping(getattr(config, "method_options", None))
 
+    def check_model(self, model: Any, model_name: str) -> None:
+        """Also take the operating point a trained model carries: its YAML's
+        ``method_options`` (written by ``scripts/ctd_operating_point.py``) are the defaults,
+        ``PerceptionConfig.method_options`` override them."""
+        super().check_model(model, model_name)
+        yaml = getattr(getattr(model, "model", model), "yaml", None)
+        carried = yaml.get("method_options") if isinstance(yaml, dict) else None
+        if isinstance(carried, dict) and carried:
+            given = getattr(self.config, "method_options", None) or {}
+            try:
+                self.options = CTDOptions.from_mapping({**carried, **given})
+            except ConfigError as exc:
+                raise ConfigError(f"{model_name}: method_options of the model: {exc}") from None
+
     @property
     def pickable_ids(self) -> tuple[int, ...]:
         """Seed 002 detects one target type (§2.2.5 (2)): with the default
@@ -271,7 +292,8 @@ class CTD(Method):
             )
         o, cfg = self.options, self.config
         cand, patches = self._candidates(model, x, imgsz, frame)
-        return score_and_suppress(cand, frame.depth_mm, o, cfg.near_mm, cfg.far_mm, cfg.conf,
+        conf = cfg.conf if o.min_score is None else o.min_score
+        return score_and_suppress(cand, frame.depth_mm, o, cfg.near_mm, cfg.far_mm, conf,
                                   patches)  # fmt: skip
 
     def postprocess(self, pred: CTDPrediction, frame: FrameInputs | None = None) -> MethodOutput:
@@ -314,7 +336,7 @@ class CTD(Method):
                            attrs)  # fmt: skip
         out.points_depth_m = zc
         out.actionable = actionable
-        out.counts = {"ripe_fruit": int(n), "patches": int(len(pred.patches))}
+        out.counts = {"patches": int(len(pred.patches))}
         return out
 
 
