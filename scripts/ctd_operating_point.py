@@ -91,9 +91,9 @@ def main() -> None:
             net.yaml["method"] = "ctd"  # weights trained before the YAML named its method
     torch.save(ckpt, args.out)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps({
-        "weights": Path(args.out).name, "calibration_seed": args.calib_seed,
-        "frames": args.frames, "chosen": chosen, "best": best, "grid": grid}, indent=1))  # fmt: skip
+    doc = {"weights": Path(args.out).name, "calibration_seed": args.calib_seed,
+           "frames": args.frames, "chosen": chosen, "best": best, "grid": grid}  # fmt: skip
+    Path(args.json).write_text(json.dumps(doc, indent=1))
     print(f"wrote {args.out} with method_options {chosen}; grid in {args.json}")
 
 

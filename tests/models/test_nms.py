@@ -1,4 +1,5 @@
-"""NMS variants of seed 002 Table 1 and CWD-NMS (Eq. 11): values computed by hand."""
+"""NMS variants of seed 002 Table 1 and CWD-NMS (Eq. 11): values computed by hand, and the
+vectorised path against the row-wise path and against the one-loop-over-all-classes reference."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from hypothesis import strategies as st
 from torchvision import ops
 
 from pickpoint.errors import ConfigError, DTypeError, ShapeError
+from pickpoint.models import nms
 from pickpoint.models.nms import NMS_METHODS, Suppressed, suppress
 
 HARD = ("regular", "weighted", "diou", "ciou", "cwd")  # every method but soft
@@ -338,3 +340,129 @@ def test_docstring_example_runs():
     import pickpoint.models.nms as nms
 
     assert doctest.testmod(nms).failed == 0
+
+
+def _reference(boxes, scores, method, thr, classes, max_det=300, sigma=0.5, floor=0.001):
+    """The loops as first written: one loop over all classes (offset apart), one torchvision
+    overlap row per output. Returns (index, scores, fused boxes or None), float64."""
+    b, s = np.asarray(boxes, np.float64), np.asarray(scores, np.float64)
+    label = np.unique(classes, return_inverse=True)[1].reshape(-1)
+    span = float(b.max() - b.min()) + 1.0
+    geo = torch.from_numpy(b - b.min() + (label.astype(np.float64) * span)[:, None])
+    raw, ts = torch.from_numpy(b), torch.from_numpy(s)
+    seeds, out = [], []
+    if method == "soft":
+        ts = ts.clone()
+        alive = torch.nonzero(ts >= floor).flatten()
+        while alive.numel() and len(seeds) < max_det:
+            j = int(torch.argmax(ts[alive]))
+            m = alive[j]
+            seeds.append(int(m))
+            out.append(float(ts[m]))
+            rest = torch.cat([alive[:j], alive[j + 1 :]])
+            iou = ops.box_iou(geo[m][None], geo[rest])[0].nan_to_num(0.0)
+            ts[rest] = ts[rest] * torch.exp(-(iou**2) / sigma)
+            alive = rest[ts[rest] >= floor]
+        return np.asarray(seeds, np.int64), np.asarray(out), None
+    overlap = {"weighted": ops.box_iou, "diou": ops.distance_box_iou}.get(method)
+    overlap = overlap or ops.complete_box_iou
+    remaining = torch.argsort(ts, descending=True, stable=True)
+    while remaining.numel() and len(seeds) < max_det:
+        m = remaining[0]
+        row = overlap(geo[m][None], geo[remaining])[0].nan_to_num(0.0)
+        row[0] = 1.0
+        member = row > thr
+        member[0] = True
+        seeds.append(int(m))
+        idx = remaining[member]
+        w = ts[idx] * row[member]
+        total = w.sum()
+        out.append((w[:, None] * raw[idx]).sum(0) / total if total > 0 else raw[m])
+        remaining = remaining[~member]
+    fused = torch.stack(out).numpy() if method in ("weighted", "cwd") else None
+    return np.asarray(seeds, np.int64), s[seeds], fused
+
+
+def _candidate_set(rng, n, n_classes, degenerate):
+    """Jittered copies of a few objects plus clutter; ``degenerate``: a coarse grid, so exact
+    duplicates, shared edges, zero-width / zero-area boxes and tied scores are common."""
+    centre = rng.uniform(0, 300, (4, 2))[rng.integers(0, 4, n)]
+    wh = rng.uniform(2, 80, (n, 2))
+    xy = np.where(
+        rng.random((n, 1)) < 0.8, centre + rng.normal(0, 6, (n, 2)), rng.uniform(-40, 300, (n, 2))
+    )
+    scores = rng.uniform(0, 1, n)
+    if degenerate:
+        xy, wh, scores = np.round(xy / 8) * 8, np.round(wh / 8) * 8, np.round(scores * 6) / 6
+    boxes = np.concatenate([xy, xy + wh], 1).astype(np.float32)
+    return boxes, scores.astype(np.float32), rng.integers(0, n_classes, n)
+
+
+def _same(a, b):
+    for field in ("boxes", "scores", "classes", "index"):
+        x, y = getattr(a, field), getattr(b, field)
+        assert x.dtype == y.dtype and np.array_equal(x, y), field
+
+
+@pytest.mark.parametrize("method", [m for m in NMS_METHODS if m != "regular"])
+@pytest.mark.parametrize("n", [1, 9, 80, 400])
+def test_vectorised_equals_rowwise_and_reference(method, n, monkeypatch):
+    rng = np.random.default_rng([n, NMS_METHODS.index(method)])
+    for n_classes, degenerate, thr, max_det in [
+        (1, False, 0.5, 300),
+        (2, True, 0.0, 300),
+        (3, False, 0.7, 300),
+        (3, True, 0.3, 7),
+        (1, True, 1.0, 300),
+    ]:
+        boxes, scores, classes = _candidate_set(rng, n, n_classes, degenerate)
+        args = (boxes, scores, method, thr, classes)
+        fast = suppress(*args, max_det=max_det)
+        index, ref_scores, ref_boxes = _reference(*args, max_det=max_det)
+        assert np.array_equal(fast.index, index)
+        assert np.array_equal(fast.scores, ref_scores.astype(np.float32))
+        want = boxes[index] if ref_boxes is None else ref_boxes.astype(np.float32)
+        assert np.array_equal(fast.boxes, want)  # also the fused sums, to the float32 bit
+        assert np.array_equal(fast.classes, classes[index])
+        for bound in (0, np.bincount(classes).max() - 1):  # all / the largest class row-wise
+            monkeypatch.setattr(nms, "VECTOR_MAX", bound)
+            _same(suppress(*args, max_det=max_det), fast)
+        monkeypatch.undo()
+
+
+def test_vectorised_blocks_do_not_change_results(monkeypatch):
+    boxes, scores, classes = _candidate_set(np.random.default_rng(7), 300, 2, False)
+    want = {m: suppress(boxes, scores, m, 0.5, classes) for m in NMS_METHODS}
+    for block in (1, 5, 1000):
+        monkeypatch.setattr(nms, "_BLOCK", block)
+        for method in NMS_METHODS:
+            _same(suppress(boxes, scores, method, 0.5, classes), want[method])
+
+
+@given(det=_detections(), method=st.sampled_from(NMS_METHODS), iou=st.floats(0, 1))
+def test_vectorised_equals_rowwise_small(det, method, iou):
+    boxes, scores, classes = det
+    fast = suppress(boxes, scores, method, iou, classes, max_det=12)
+    bound, nms.VECTOR_MAX = nms.VECTOR_MAX, 0
+    try:
+        slow = suppress(boxes, scores, method, iou, classes, max_det=12)
+    finally:
+        nms.VECTOR_MAX = bound
+    _same(fast, slow)
+    if method != "regular":  # regular is torchvision's nms, compared with batched_nms above
+        index, _, _ = _reference(boxes, scores, method, iou, classes, max_det=12)
+        assert np.array_equal(fast.index, index)
+
+
+@pytest.mark.parametrize("kind", ["iou", "diou", "ciou"])
+def test_vectorised_overlaps_are_torchvisions_bits(kind):
+    rng = np.random.default_rng(3)
+    for degenerate in (False, True):
+        boxes = _candidate_set(rng, 200, 1, degenerate)[0].astype(np.float64)
+        rows = nms._Rows(kind, boxes, rowwise=False)
+        r, cols = [0, 5, 17, 199], np.arange(200)
+        rows.fill(np.ones(200, bool), r)
+        t = torch.from_numpy(boxes)
+        want = nms._OVERLAP[kind](t[r], t).nan_to_num(0.0).numpy()
+        got = np.stack([rows.cache[p][1] for p in r])
+        assert np.array_equal(got, want) and all(np.array_equal(rows.cache[p][0], cols) for p in r)

@@ -1,4 +1,4 @@
-"""Seed 002 end to end with the shipped YOLOv7-tiny-CTD: driver contract, CLI, raw-candidate parity."""
+"""Seed 002 end to end with the shipped YOLOv7-tiny-CTD: driver contract, CLI, parity."""
 
 from __future__ import annotations
 

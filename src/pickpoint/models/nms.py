@@ -9,8 +9,10 @@ with M the box of current highest score, S_i the scores and T the threshold. The
 hand-crafted rows of Table 1 (learning-based NMS [25] is not implemented), Gaussian Soft-NMS
 (Bodla et al. 2017, not in Table 1, as a further baseline) and CWD-NMS sit behind
 :func:`suppress`. The overlap formulas are torchvision's (``box_iou``, ``distance_box_iou``,
-``complete_box_iou``, ``nms``); this module only writes the greedy clustering / fusion loop, one
-row of overlaps against M per iteration.
+``complete_box_iou``, ``nms``); this module only writes the greedy clustering / fusion loop,
+class by class, one row of overlaps against M per output: up to :data:`VECTOR_MAX` candidates
+per class, ``_BLOCK`` rows at a time from the formulas op for op in NumPy (the same bits); above,
+row-wise, one torchvision call (~0.3-0.6 ms of call overhead) per output.
 
 Choices where the sources leave room (see the :func:`suppress` docstring for each variant):
 Eq. 11 uses M on both sides; we read it as one pass - the cluster and weights are taken against
@@ -35,18 +37,18 @@ from torchvision import ops
 
 from pickpoint.errors import ConfigError, DTypeError, ShapeError
 
-__all__ = ["NMS_METHODS", "Suppressed", "suppress"]
+__all__ = ["NMS_METHODS", "VECTOR_MAX", "Suppressed", "suppress"]
 
 #: The variants of seed 002 Table 1 (less learning-based NMS), Soft-NMS, and CWD-NMS (Eq. 11).
 NMS_METHODS: tuple[str, ...] = ("regular", "weighted", "diou", "ciou", "soft", "cwd")
 
-_Pairwise = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
-_OVERLAP: dict[str, _Pairwise] = {
-    "weighted": ops.box_iou,
-    "diou": ops.distance_box_iou,
-    "ciou": ops.complete_box_iou,
-    "cwd": ops.complete_box_iou,
-}
+#: Largest class (candidates after class separation) for the vectorised path, above it row-wise.
+#: Memory: a block is ``_BLOCK`` x N float64 with ~10 temporaries (32 x 4096 x 8 B = 1 MiB each);
+#: Soft-NMS keeps rows computed for boxes not yet taken, at worst N^2 float64 (128 MiB at 4096).
+VECTOR_MAX = 4096
+_BLOCK = 32
+_EPS = 1e-7  # torchvision's eps of distance_box_iou / complete_box_iou
+_OVERLAP = {"iou": ops.box_iou, "diou": ops.distance_box_iou, "ciou": ops.complete_box_iou}
 
 
 @dataclass(frozen=True)
@@ -136,65 +138,135 @@ def _check_inputs(boxes: Any, scores: Any, classes: Any) -> tuple[np.ndarray, ..
     return b, s, c.astype(np.int64)
 
 
-def _offset(b: np.ndarray, c: np.ndarray) -> np.ndarray:
+def _offset(b: np.ndarray, label: np.ndarray) -> np.ndarray:
     """Shift each class into its own disjoint region (torchvision's batched_nms trick), so that
     boxes of different classes have IoU 0 and negative DIoU / CIoU. The span is max - min + 1, so
     negative coordinates are safe too; float64 keeps within-class geometry exact to ~1e-9 px."""
-    _, label = np.unique(c, return_inverse=True)
     span = float(b.max() - b.min()) + 1.0
     return b - b.min() + (label.astype(np.float64) * span)[:, None]
 
 
+class _Rows:
+    """Overlap rows of one class's boxes ``g`` against the boxes alive then, NaN (0/0 of empty
+    boxes) -> 0, then ``post``, cached until taken: torchvision's box_iou / distance_box_iou /
+    complete_box_iou op for op in NumPy for the next ``_BLOCK`` seeds, or torchvision row-wise."""
+
+    def __init__(self, kind: str, g: np.ndarray, rowwise: bool, post: Callable | None = None):
+        self.kind, self.g, self.post, self.cache = kind, g, post, {}
+        self.block = 1 if rowwise else _BLOCK
+        x0, y0, x1, y1 = g.T
+        self.per = np.stack([x0, y0, x1, y1, (x1 - x0) * (y1 - y0), (x0 + x1) / 2, (y0 + y1) / 2])
+        if kind == "ciou":  # torch's atan: NumPy's differs in the last bit
+            with np.errstate(divide="ignore", invalid="ignore"):
+                atan = torch.atan(torch.from_numpy((x1 - x0) / (y1 - y0))).numpy()
+            self.per = np.concatenate([self.per, atan[None]])
+
+    def fill(self, alive: np.ndarray, order: Any) -> None:
+        """Rows of the first ``self.block`` alive uncached positions of ``order``."""
+        self.cache = {p: v for p, v in self.cache.items() if alive[p]}
+        r = [p for p in order[: 4 * self.block] if alive[p] and p not in self.cache][: self.block]
+        cols = np.flatnonzero(alive)
+        if self.block == 1:
+            t = torch.from_numpy(self.g)
+            out = _OVERLAP[self.kind](t[r], t[cols]).nan_to_num(0.0).numpy()
+        else:
+            out = np.nan_to_num(self._pairwise(r, cols), nan=0.0)
+        out = out if self.post is None else self.post(out)
+        self.cache.update((int(p), (cols, row)) for p, row in zip(r, out, strict=True))
+
+    def _pairwise(self, r: list[int], cols: np.ndarray) -> np.ndarray:
+        (ax0, ay0, ax1, ay1, a1, px, py, *tp) = self.per[:, r][:, :, None]
+        (bx0, by0, bx1, by1, a2, gx, gy, *tg) = self.per[:, None, cols]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inter = np.maximum(np.minimum(ax1, bx1) - np.maximum(ax0, bx0), 0) * np.maximum(
+                np.minimum(ay1, by1) - np.maximum(ay0, by0), 0
+            )
+            out = iou = inter / (a1 + a2 - inter)
+            if self.kind != "iou":
+                wx = np.maximum(np.maximum(ax1, bx1) - np.minimum(ax0, bx0), 0)
+                wy = np.maximum(np.maximum(ay1, by1) - np.minimum(ay0, by0), 0)
+                out = iou - ((px - gx) ** 2 + (py - gy) ** 2) / (wx**2 + wy**2 + _EPS)
+            if self.kind == "ciou":
+                v = (4 / (math.pi**2)) * (tp[0] - tg[0]) ** 2
+                out = out - v / (1 - iou + v + _EPS) * v
+        return out
+
+
 def _greedy(
-    geo: torch.Tensor,
-    raw: torch.Tensor,
-    s: torch.Tensor,
-    overlap: _Pairwise,
-    thr: float,
-    fuse: bool,
-    max_det: int,
-) -> tuple[list[int], list[torch.Tensor]]:
-    """Hard greedy loop: take the best remaining box M, its cluster = {B : overlap(M, B) > thr},
-    M included; fuse the cluster's ``raw`` boxes by W_i = S_i * overlap(M, B_i) if ``fuse``;
-    drop the cluster; repeat."""
-    remaining = torch.argsort(s, descending=True, stable=True)  # ties: lowest index first
+    rows: _Rows, raw: np.ndarray, s: np.ndarray, thr: float, fuse: bool, max_det: int
+) -> tuple[list[int], list[np.ndarray]]:
+    """Hard greedy loop on one class sorted by descending score (ties: lowest index first): take
+    the best remaining box M, its cluster = {B : overlap(M, B) > thr}, M included; fuse the
+    cluster's ``raw`` boxes by W_i = S_i * overlap(M, B_i) if ``fuse``; drop the cluster; repeat."""
+    alive = np.ones(len(s), bool)
     seeds: list[int] = []
-    fused: list[torch.Tensor] = []
-    while remaining.numel() and len(seeds) < max_det:
-        m = remaining[0]
-        row = overlap(geo[m][None], geo[remaining])[0].nan_to_num(0.0)  # 0/0 of empty boxes
-        row[0] = 1.0  # overlap(M, M) = 1 by definition, also for zero-area M
-        member = row > thr
-        member[0] = True
-        seeds.append(int(m))
+    fused: list[np.ndarray] = []
+    while len(seeds) < max_det and (left := np.flatnonzero(alive)).size:
+        m = int(left[0])
+        if m not in rows.cache:
+            rows.fill(alive, left)
+        cols, row = rows.cache.pop(m)
+        member, j = alive[cols] & (row > thr), np.searchsorted(cols, m)
+        row[j], member[j] = 1.0, True  # overlap(M, M) = 1 by definition, also for zero-area M
+        idx = cols[member]
+        seeds.append(m)
         if fuse:
-            idx = remaining[member]
             w = s[idx] * row[member]
             total = w.sum()
             fused.append((w[:, None] * raw[idx]).sum(0) / total if total > 0 else raw[m])
-        remaining = remaining[~member]
+        alive[idx] = False
     return seeds, fused
 
 
-def _soft(
-    geo: torch.Tensor, s: torch.Tensor, sigma: float, floor: float, max_det: int
-) -> tuple[list[int], list[float]]:
-    """Gaussian Soft-NMS (Bodla et al. 2017): take the best box M, decay every other remaining
-    score by exp(-IoU(M, B_i)^2 / sigma), drop scores below ``floor``, repeat."""
-    s = s.clone()
-    alive = torch.nonzero(s >= floor).flatten()
+def _soft(rows: _Rows, s: np.ndarray, floor: float, max_det: int) -> tuple[list[int], list[float]]:
+    """Gaussian Soft-NMS (Bodla et al. 2017) on one class: take the best box M, decay every other
+    remaining score by ``rows``' exp(-IoU(M, B_i)^2 / sigma), drop those below ``floor``, repeat."""
+    s, alive = s.copy(), s >= floor
     seeds: list[int] = []
     taken: list[float] = []
-    while alive.numel() and len(seeds) < max_det:
-        j = int(torch.argmax(s[alive]))  # first maximum: lowest index on ties
-        m = alive[j]
-        seeds.append(int(m))
+    while alive.any() and len(seeds) < max_det:
+        cur = np.where(alive, s, -1.0)
+        m = int(np.argmax(cur))  # first maximum: lowest index on ties
+        if m not in rows.cache:
+            rows.fill(alive, [m] if rows.block == 1 else np.argsort(-cur, kind="stable"))
+        seeds.append(m)
         taken.append(float(s[m]))
-        rest = torch.cat([alive[:j], alive[j + 1 :]])
-        iou = ops.box_iou(geo[m][None], geo[rest])[0].nan_to_num(0.0)
-        s[rest] = s[rest] * torch.exp(-(iou**2) / sigma)
-        alive = rest[s[rest] >= floor]
+        alive[m] = False
+        cols, decay = rows.cache.pop(m)
+        rest = alive[cols]
+        s[cols[rest]] = s[cols[rest]] * decay[rest]
+        alive &= s >= floor
     return seeds, taken
+
+
+def _by_class(
+    method: str, g: np.ndarray, b: np.ndarray, s: np.ndarray, label: np.ndarray, **kw: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Run the loop class by class and merge the outputs in the order one loop over all classes
+    would take them: by score rank (hard variants), by (-taken score, index) (``soft``)."""
+    order, n = np.argsort(-s, kind="stable"), kw["max_det"]
+    index, vals, fused = [], [], []
+    for k in range(int(label.max()) + 1):
+        mine = np.flatnonzero(label == k) if method == "soft" else order[label[order] == k]
+        rowwise = len(mine) > VECTOR_MAX
+        if method == "soft":
+            decay = lambda x: torch.exp(torch.from_numpy(-(x**2) / kw["sigma"])).numpy()  # noqa: E731
+            got, taken = _soft(_Rows("iou", g[mine], rowwise, decay), s[mine], kw["floor"], n)
+            vals += taken
+        else:
+            rows = _Rows({"weighted": "iou", "cwd": "ciou"}.get(method, method), g[mine], rowwise)
+            fuse = method in ("weighted", "cwd")
+            got, boxes = _greedy(rows, b[mine], s[mine], kw["iou"], fuse, n)
+            fused += boxes
+        index += mine[got].tolist()
+    index = np.asarray(index, np.int64)
+    if method == "soft":
+        pick = np.lexsort((index, -np.asarray(vals)))[:n]
+        return index[pick], np.asarray(vals)[pick], None
+    rank = np.empty(len(s), np.int64)
+    rank[order] = np.arange(len(s))
+    pick = np.argsort(rank[index])[:n]
+    return index[pick], s[index[pick]], np.asarray(fused).reshape(-1, 4)[pick] if fused else None
 
 
 def suppress(
@@ -263,26 +335,18 @@ def suppress(
             np.zeros(0, np.int64),
             np.zeros(0, np.int64),
         )
-    raw, ts = torch.from_numpy(b), torch.from_numpy(s)
-    geo = torch.from_numpy(_offset(b, c))
+    label = np.unique(c, return_inverse=True)[1].reshape(-1)
+    g = _offset(b, label)
     out_boxes: np.ndarray | None = None
     if method == "regular":
-        index = ops.nms(geo, ts, float(iou))[:max_det].numpy()
+        index = ops.nms(torch.from_numpy(g), torch.from_numpy(s), float(iou))[:max_det].numpy()
         out_scores = s[index]
-    elif method == "soft":
-        seeds, taken = _soft(geo, ts, float(sigma), float(score_floor), max_det)
-        index, out_scores = np.asarray(seeds, np.int64), np.asarray(taken)
     else:
-        fuse = method in ("weighted", "cwd")
-        seeds, fused = _greedy(geo, raw, ts, _OVERLAP[method], float(iou), fuse, max_det)
-        index = np.asarray(seeds, np.int64)
-        out_scores = s[index]
-        if fuse:
-            out_boxes = torch.stack(fused).numpy()
-    index = index.astype(np.int64)
+        kw = {"iou": float(iou), "sigma": float(sigma), "floor": float(score_floor)}
+        index, out_scores, out_boxes = _by_class(method, g, b, s, label, max_det=max_det, **kw)
     return Suppressed(
         boxes=(b[index] if out_boxes is None else out_boxes).astype(np.float32).reshape(-1, 4),
         scores=np.asarray(out_scores, np.float32).reshape(-1),
         classes=c[index],
-        index=index,
+        index=index.astype(np.int64),
     )
