@@ -156,7 +156,8 @@ def _write_card(args, rec, last) -> None:
     if last:
         last_line = (f"Last epoch (Ultralytics' own validation on the 50 val frames, all labelled ripe fruit): "
                      f"box P {float(last.get('metrics/precision(B)', 'nan')):.3f}, R {float(last.get('metrics/recall(B)', 'nan')):.3f}, "
-                     f"mAP50 {float(last.get('metrics/mAP50(B)', 'nan')):.3f}, mAP50-95 {float(last.get('metrics/mAP50-95(B)', 'nan')):.3f}.")  # fmt: skip
+                     f"mAP50 {float(last.get('metrics/mAP50(B)', 'nan')):.3f}, mAP50-95 {float(last.get('metrics/mAP50-95(B)', 'nan')):.3f}. "
+                     f"Training wall time: {float(last.get('time', 'nan')) / 60:.0f} min for {last.get('epoch', '?')} epochs on this CPU (other jobs shared it).")  # fmt: skip
     text = f"""# Model card: `yolov7-tiny-ctd-synth` (seed 002, single ripe fruit)
 
 YOLOv7-tiny-CTD (seed 002 §2.2.5: YOLOv7-tiny backbone and neck on Ultralytics' anchor-free

@@ -216,3 +216,21 @@ def test_a_method_without_shipped_weights_names_the_shipped_ones():
     with pytest.raises(FileFormatError, match=r"method 'scm' ships no trained model \(shipped: "
                        r"\['ctd', 'starbl'\]\)"):  # fmt: skip
         default_weights("scm")
+
+
+def test_the_operating_point_a_model_carries_is_the_default_and_the_config_wins():
+    from types import SimpleNamespace
+
+    net = SimpleNamespace(yaml={"method_options": {"candidate_conf": 0.3, "min_score": 0.5}})
+    model = SimpleNamespace(model=net, task="detect")
+    m = CTD(PerceptionConfig(method="ctd"), {0: "ripe"})
+    m.check_model(model, "w.pt")
+    assert (m.options.candidate_conf, m.options.min_score) == (0.3, 0.5)
+    m = CTD(PerceptionConfig(method="ctd", method_options={"min_score": 0.2}), {0: "ripe"})
+    m.check_model(model, "w.pt")
+    assert (m.options.candidate_conf, m.options.min_score) == (0.3, 0.2)
+    net.yaml["method_options"] = {"nms": "bogus"}
+    with pytest.raises(
+        ConfigError, match="w.pt: method_options of the model: ctd method option nms"
+    ):
+        CTD(PerceptionConfig(method="ctd"), {0: "ripe"}).check_model(model, "w.pt")

@@ -31,8 +31,12 @@ def _cmd_nms(args: argparse.Namespace) -> int:
     if not split.images:
         raise ConfigError(f"{args.data}: the {args.split} split is empty")
     model = PickpointYOLO(args.model, trust_checkpoint=args.trust_checkpoint)
+    from pickpoint.pipeline.methods.ctd import CTDOptions
+
+    carried = (getattr(model.model, "yaml", None) or {}).get("method_options") or {}
+    gate = float(carried.get("candidate_conf", CTDOptions().candidate_conf))
     records = nms_experiment(model, split, split_depths(split, args.data), args.imgsz,
-                             iou=args.iou)  # fmt: skip
+                             iou=args.iou, gate=gate)  # fmt: skip
     command = "pickpoint " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     table = nms_table(records)
     (out / "records.json").write_text(json.dumps(records, indent=2))

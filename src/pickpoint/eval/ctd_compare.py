@@ -11,7 +11,9 @@ on the test split):
 * **YOLOv7-tiny**: pickpoint's ``yolov7-tiny-ctd`` network with standard NMS and no Classness,
   on ``rgb`` and on ``bgrd`` (colour + encoded depth) input;
 * **YOLOv7-tiny-CTD**: the same network on the ``ctd`` encoding, scored with Classness (Eq. 10)
-  and CWD-NMS (Eq. 11) - seed 002's method.
+  and CWD-NMS (Eq. 11) - seed 002's method, with the method's default candidate gate (network
+  score >= 0.1; without a gate Classness ranks every candidate by depth alone and AP collapses,
+  ``pickpoint experiment nms``).
 
 RGB rows read the ``rgb`` dataset, RGB-D rows the ``bgrd`` one and the CTD row the ``ctd`` one:
 the same frames written by ``pickpoint synth --task fruit`` with three ``--encoding`` values
@@ -140,13 +142,13 @@ def _predictor(row: CompareRow, weights: Path, imgsz: int, split, depths):
         from pickpoint.pipeline.methods.ctd import CTDOptions, score_and_suppress
         from pickpoint.rgbd.images import read_image
 
-        opts = CTDOptions(candidate_conf=0.0)
+        opts = CTDOptions()  # the method's defaults: candidates gated at network score 0.1
 
         def run(i: int):
             x = split.read(i)
             d = read_image(depths[i], cv2.IMREAD_UNCHANGED, "depth image")
             t0 = time.perf_counter()
-            c = raw_candidates(model, [x], imgsz, conf=0.001)[0]
+            c = raw_candidates(model, [x], imgsz, conf=opts.candidate_conf)[0]
             p = score_and_suppress(c, d, opts, 300.0, 1000.0, conf=0.001)
             dt = time.perf_counter() - t0
             return Instances(p.boxes.astype(np.float64), p.classes, p.scores.astype(float)), dt

@@ -39,15 +39,19 @@ CONF_GRID = np.round(np.arange(0.05, 0.96, 0.05), 2)
 
 @dataclass(frozen=True)
 class NMSRow:
-    """One row of the NMS table: a display name, the NMS variant and the Classness mode."""
+    """One row of the NMS table: a display name, the NMS variant, the Classness mode, and
+    whether the candidates are first gated by the network score (``gate`` of
+    :func:`nms_experiment`, the pipeline's ``candidate_conf``)."""
 
     name: str
     nms: str
     classness: str = "off"
+    gated: bool = False
 
 
 #: Seed 002 Table 1's variants on the network score, then Classness (Eq. 10) with regular NMS
-#: and with CWD-NMS (Eq. 11): the last but one row is YOLOv7-tiny-CTD's post-processing.
+#: and with CWD-NMS (Eq. 11), on every candidate (network score >= 0.001) and, as the pipeline
+#: runs it, on the candidates that pass the network-score gate.
 NMS_ROWS: tuple[NMSRow, ...] = (
     NMSRow("Regular", "regular"),
     NMSRow("Weighted", "weighted"),
@@ -58,6 +62,8 @@ NMS_ROWS: tuple[NMSRow, ...] = (
     NMSRow("Classness + Regular", "regular", "replace"),
     NMSRow("Classness + CWD (CTD)", "cwd", "replace"),
     NMSRow("score x Classness + CWD", "cwd", "multiply"),
+    NMSRow("Regular, gated", "regular", "off", True),
+    NMSRow("Classness + CWD (CTD), gated", "cwd", "replace", True),
 )
 
 
@@ -108,15 +114,17 @@ def nms_experiment(
     iou: float = 0.5,
     near_mm: float = 300.0,
     far_mm: float = 1000.0,
+    gate: float = 0.1,
     log=print,
 ) -> list[dict[str, Any]]:
     """Seed 002 Table 1 on one model: a record per row with the metrics of
     :func:`detection_metrics`, the candidates per frame and the post-processing milliseconds
     per frame (Classness + NMS, median over the frames). Candidates keep network scores
-    >= 0.001, the evaluation threshold."""
+    >= 0.001, the evaluation threshold; ``gated`` rows keep those >= ``gate`` (the pipeline's
+    ``candidate_conf``: without it, Classness ranks every candidate by depth alone)."""
     import cv2
 
-    from pickpoint.models.candidates import raw_candidates
+    from pickpoint.models.candidates import Candidates, raw_candidates
     from pickpoint.pipeline.methods.ctd import CTDOptions, score_and_suppress
     from pickpoint.rgbd.images import read_image
 
@@ -130,11 +138,15 @@ def nms_experiment(
         opts = CTDOptions(classness=row.classness, nms=row.nms, nms_iou=iou, candidate_conf=0.0)
         preds, times = [], []
         for c, d in zip(cands, depths, strict=True):
+            if row.gated:
+                k = c.scores >= gate
+                c = Candidates(c.boxes[k], c.scores[k], c.classes[k])
             t0 = time.perf_counter()
             p = score_and_suppress(c, d, opts, near_mm, far_mm, conf=0.001)
             times.append((time.perf_counter() - t0) * 1e3)
             preds.append(_instances(p))
         rec = {"row": row.name, "nms": row.nms, "classness": row.classness, "iou": iou,
+               "gate": gate if row.gated else 0.001,
                **detection_metrics(preds, split.ground_truth),
                "ms_per_frame": round(float(np.median(times)), 2),
                "candidates_per_frame": round(float(np.mean([len(c) for c in cands])), 1),
@@ -147,10 +159,12 @@ def nms_experiment(
 
 def nms_table(records: Sequence[dict[str, Any]]) -> str:
     """Markdown table of :func:`nms_experiment` records."""
-    head = ("| post-processing | NMS | Classness | mAP50 | recall | accuracy | precision | conf "
-            "| ms / frame |\n|---|---|---|---|---|---|---|---|---|\n")  # fmt: skip
+    head = ("| post-processing | NMS | Classness | candidates | mAP50 | recall | accuracy | "
+            "precision | conf | ms / frame |\n"
+            "|---|---|---|---|---|---|---|---|---|---|\n")  # fmt: skip
     lines = [
-        f"| {r['row']} | {r['nms']} | {r['classness']} | {r['map50']:.3f} | {r['recall']:.3f} | "
+        f"| {r['row']} | {r['nms']} | {r['classness']} | score >= {r['gate']:g} | "
+        f"{r['map50']:.3f} | {r['recall']:.3f} | "
         f"{r['accuracy']:.3f} | {r['precision']:.3f} | {r['conf']:.2f} | {r['ms_per_frame']:.1f} |"
         for r in records
     ]
