@@ -16,6 +16,7 @@ default (a ``PerceptionConfig.method_options`` still overrides it).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 from types import SimpleNamespace
@@ -62,14 +63,14 @@ def main() -> None:
         synth = gen.frame(i)
         frame = synth.rgbd_frame()
         x, depth, rig = perceive.prepare(frame)
-        cand, patches = method._candidates(perceive.model, x, perceive.imgsz,
-                                           FrameInputs(frame.color, depth, rig))  # fmt: skip
+        cand, _ = method.candidates(perceive.model, x, perceive.imgsz,
+                                    FrameInputs(frame.color, depth, rig))  # fmt: skip
         frames.append(synth)
         cached.append((cand, depth))
     grid = []
     for cc in CANDIDATE_CONF:
         for ms in MIN_SCORE:
-            opts = method.options.__class__(**{**method.options.__dict__, "candidate_conf": cc})
+            opts = dataclasses.replace(method.options, candidate_conf=cc)
             preds = []
             for cand, depth in cached:
                 keep = cand.scores >= cc

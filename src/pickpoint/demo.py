@@ -67,45 +67,52 @@ def run_core_demo(out_dir: str | Path = "runs/demo/core") -> dict[str, Path]:
     return paths
 
 
-def run_harvest_demo(
-    out_dir: str | Path = "runs/demo", n_frames: int = 4, seed: int = 2026, model: str = "default"
-):
-    """Generate scenes, detect, score against ground truth; returns (results, score, lines)."""
+def _perceive_scenes(out: Path, perceive, n_frames: int, seed: int):
+    """Yield ``(synth frame, result)`` for ``n_frames`` generated scenes, after
+    writing each result's JSON, its line of ``results.jsonl`` and its overlay into ``out``."""
     import cv2
 
     from pickpoint.data.synth import SceneGenerator
-    from pickpoint.pipeline import HarvestPerception, draw_result
-    from pickpoint.pipeline.evaluate import score_results, synth_ground_truth
+    from pickpoint.pipeline import draw_result
 
-    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     gen = SceneGenerator(seed=seed)
-    perceive = HarvestPerception(model)
-    results, gts, lines = [], [], []
     with open(out / "results.jsonl", "w") as jsonl:
         for i in range(n_frames):
             synth = gen.frame(i)
             frame = synth.rgbd_frame()
             res = perceive(frame)
-            gt = synth_ground_truth(synth)
-            results.append(res)
-            gts.append(gt)
             res.to_json(out / f"{res.frame_id}.json")
             jsonl.write(res.to_json(indent=None) + "\n")
             cv2.imwrite(str(out / f"{res.frame_id}.png"), draw_result(frame.color, res)[..., ::-1])
-            s = score_results([res], [gt])
-            lines.append(
-                f"{res.frame_id}: {len(res)} targets ({int(res.pickable.sum())} pickable, "
-                f"{res.dropped_out_of_range} out of range) vs {len(gt)} labelled; pickable "
-                f"P {s.pickable_precision:.2f} R {s.pickable_recall:.2f}; point error median "
-                f"{s.median_px:.1f} px / {s.median_mm:.1f} mm; "
-                f"{sum(res.timings_ms.values()):.0f} ms"
-            )
-            seq = res.harvest_sequence
-            for rank, k in enumerate(seq[:3]):
-                x, y, z = res.xyz_camera[k] * 1000
-                lines.append(f"    #{rank + 1} pick at ({x:.0f}, {y:.0f}, {z:.0f}) mm, conf "
-                             f"{res.confidence[k]:.2f}")  # fmt: skip
+            yield synth, res
+
+
+def run_harvest_demo(
+    out_dir: str | Path = "runs/demo", n_frames: int = 4, seed: int = 2026, model: str = "default"
+):
+    """Generate scenes, detect, score against ground truth; returns (results, score, lines)."""
+    from pickpoint.pipeline import HarvestPerception
+    from pickpoint.pipeline.evaluate import score_results, synth_ground_truth
+
+    perceive = HarvestPerception(model)
+    results, gts, lines = [], [], []
+    for synth, res in _perceive_scenes(Path(out_dir), perceive, n_frames, seed):
+        gt = synth_ground_truth(synth)
+        results.append(res)
+        gts.append(gt)
+        s = score_results([res], [gt])
+        lines.append(
+            f"{res.frame_id}: {len(res)} targets ({int(res.pickable.sum())} pickable, "
+            f"{res.dropped_out_of_range} out of range) vs {len(gt)} labelled; pickable "
+            f"P {s.pickable_precision:.2f} R {s.pickable_recall:.2f}; point error median "
+            f"{s.median_px:.1f} px / {s.median_mm:.1f} mm; "
+            f"{sum(res.timings_ms.values()):.0f} ms"
+        )
+        for rank, k in enumerate(res.harvest_sequence[:3]):
+            x, y, z = res.xyz_camera[k] * 1000
+            lines.append(f"    #{rank + 1} pick at ({x:.0f}, {y:.0f}, {z:.0f}) mm, conf "
+                         f"{res.confidence[k]:.2f}")  # fmt: skip
     score = score_results(results, gts)
     return results, score, lines
 
@@ -117,41 +124,28 @@ def run_fruit_demo(
     """Seed 002 on fresh scenes: single ripe fruit with diameter, gripper opening and the
     "closest fully exposed first" order, scored against the generator (docs/model-card-ctd.md).
     Returns (results, score, lines)."""
-    import cv2
-
-    from pickpoint.data.synth import SceneGenerator
     from pickpoint.eval.fruit_scoring import score_fruit_results
-    from pickpoint.pipeline import HarvestPerception, PerceptionConfig, draw_result
+    from pickpoint.pipeline import HarvestPerception, PerceptionConfig
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    gen = SceneGenerator(seed=seed)
     perceive = HarvestPerception(model, config=PerceptionConfig(method="ctd"))
     results, frames, lines = [], [], []
-    with open(out / "results.jsonl", "w") as jsonl:
-        for i in range(n_frames):
-            synth = gen.frame(i)
-            frame = synth.rgbd_frame()
-            res = perceive(frame)
-            results.append(res)
-            frames.append(synth)
-            res.to_json(out / f"{res.frame_id}.json")
-            jsonl.write(res.to_json(indent=None) + "\n")
-            cv2.imwrite(str(out / f"{res.frame_id}.png"), draw_result(frame.color, res)[..., ::-1])
-            s = score_fruit_results([res], [synth])
-            exposed = int(res.attributes["x_fully_exposed"].sum()) if len(res) else 0
-            lines.append(
-                f"{res.frame_id}: {len(res)} ripe fruit ({exposed} judged fully exposed) vs "
-                f"{s.tp + s.fn} fully exposed labelled; P {s.precision:.2f} R {s.recall:.2f}; "
-                f"diameter error median {s.median('diameter_err_mm'):.1f} mm, centre "
-                f"{s.median('centre_err_mm'):.1f} mm; {sum(res.timings_ms.values()):.0f} ms"
-            )
-            for rank, k in enumerate(res.harvest_sequence[:3]):
-                x, y, z = res.xyz_camera[k] * 1000
-                d = res.attributes["diameter_m"][k] * 1000
-                g = res.attributes["gripper_opening_m"][k] * 1000
-                lines.append(f"    #{rank + 1} fruit at ({x:.0f}, {y:.0f}, {z:.0f}) mm, diameter "
-                             f"{d:.1f} mm, open the gripper to {g:.1f} mm")  # fmt: skip
+    for synth, res in _perceive_scenes(Path(out_dir), perceive, n_frames, seed):
+        results.append(res)
+        frames.append(synth)
+        s = score_fruit_results([res], [synth])
+        exposed = int(res.attributes["x_fully_exposed"].sum()) if len(res) else 0
+        lines.append(
+            f"{res.frame_id}: {len(res)} ripe fruit ({exposed} judged fully exposed) vs "
+            f"{s.tp + s.fn} fully exposed labelled; P {s.precision:.2f} R {s.recall:.2f}; "
+            f"diameter error median {s.median('diameter_err_mm'):.1f} mm, centre "
+            f"{s.median('centre_err_mm'):.1f} mm; {sum(res.timings_ms.values()):.0f} ms"
+        )
+        for rank, k in enumerate(res.harvest_sequence[:3]):
+            x, y, z = res.xyz_camera[k] * 1000
+            d = res.attributes["diameter_m"][k] * 1000
+            g = res.attributes["gripper_opening_m"][k] * 1000
+            lines.append(f"    #{rank + 1} fruit at ({x:.0f}, {y:.0f}, {z:.0f}) mm, diameter "
+                         f"{d:.1f} mm, open the gripper to {g:.1f} mm")  # fmt: skip
     return results, score_fruit_results(results, frames), lines
 
 

@@ -4,8 +4,6 @@ Tables 1 and 3 (``nms``, ``ctd-compare``) on the user's data."""
 from __future__ import annotations
 
 import argparse
-import shlex
-import sys
 from pathlib import Path
 
 from pickpoint.models.checkpoints import add_trust_argument, with_trust
@@ -15,13 +13,13 @@ __all__ = ["register"]
 
 def _cmd_nms(args: argparse.Namespace) -> int:
     """Seed 002 Table 1 measured: every NMS variant on the same candidates of one model."""
-    import json
-
     from pickpoint.errors import ConfigError
     from pickpoint.eval.dataset import load_split
-    from pickpoint.eval.efficiency import machine_description
+    from pickpoint.eval.report import write_records_table
     from pickpoint.eval.seed002 import nms_experiment, nms_table, split_depths
     from pickpoint.models import PickpointYOLO
+    from pickpoint.pipeline.config import PerceptionConfig
+    from pickpoint.pipeline.methods.ctd import CTD
 
     if not args.model:
         raise ConfigError("experiment nms: give the trained model with --model PATH.pt")
@@ -31,21 +29,15 @@ def _cmd_nms(args: argparse.Namespace) -> int:
     if not split.images:
         raise ConfigError(f"{args.data}: the {args.split} split is empty")
     model = PickpointYOLO(args.model, trust_checkpoint=args.trust_checkpoint)
-    from pickpoint.pipeline.methods.ctd import CTDOptions
-
-    carried = (getattr(model.model, "yaml", None) or {}).get("method_options") or {}
-    gate = float(carried.get("candidate_conf", CTDOptions().candidate_conf))
+    # the gate of the gated rows: the candidate_conf the method would run this model with
+    method = CTD(PerceptionConfig(method="ctd"), {0: "ripe"})
+    method.check_model(model, args.model)  # takes the operating point the model carries
     records = nms_experiment(model, split, split_depths(split, args.data), args.imgsz,
-                             iou=args.iou, gate=gate)  # fmt: skip
-    command = "pickpoint " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+                             iou=args.iou, gate=method.options.candidate_conf)  # fmt: skip
     table = nms_table(records)
-    (out / "records.json").write_text(json.dumps(records, indent=2))
-    (out / "table.md").write_text(
-        f"# NMS variants (seed 002 Table 1, measured)\n\nCommand: `{command}`\n\n"
-        f"Machine: {machine_description()}\n\n{table}"
-    )
+    path = write_records_table(out, "NMS variants (seed 002 Table 1, measured)", table, records)
     print(table)
-    print(f"report: {out / 'table.md'}")
+    print(f"report: {path}")
     return 0
 
 
@@ -69,7 +61,13 @@ def _cmd(args: argparse.Namespace) -> int:
         build_model,
         run_rows,
     )
-    from pickpoint.eval.report import write_overlays, write_plots, write_report, write_tables
+    from pickpoint.eval.report import (
+        command_line,
+        write_overlays,
+        write_plots,
+        write_report,
+        write_tables,
+    )
     from pickpoint.models import PickpointYOLO
 
     out = Path(args.out or f"runs/experiment/{args.kind}")
@@ -112,7 +110,7 @@ def _cmd(args: argparse.Namespace) -> int:
     split = load_split(absolute_data_yaml(args.data, out / "data_4ch.yaml", 4), "test")
     write_overlays(PickpointYOLO(str(run / "weights" / "last.pt")), split, last.channels,
                    args.imgsz, out)  # fmt: skip
-    command = "pickpoint " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    command = command_line()
     notes = f"Finished rows: {len(finished)} of {len(rows)}."
     if len(finished) < len(rows):
         notes += (" The others had not finished training when this report was written; run the "

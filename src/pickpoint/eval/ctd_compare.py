@@ -140,6 +140,7 @@ def _predictor(row: CompareRow, weights: Path, imgsz: int, split, depths):
 
         from pickpoint.models.candidates import raw_candidates
         from pickpoint.pipeline.methods.ctd import CTDOptions, score_and_suppress
+        from pickpoint.rgbd.encode import FAR_MM, NEAR_MM
         from pickpoint.rgbd.images import read_image
 
         opts = CTDOptions()  # the method's defaults: candidates gated at network score 0.1
@@ -149,7 +150,7 @@ def _predictor(row: CompareRow, weights: Path, imgsz: int, split, depths):
             d = read_image(depths[i], cv2.IMREAD_UNCHANGED, "depth image")
             t0 = time.perf_counter()
             c = raw_candidates(model, [x], imgsz, conf=opts.candidate_conf)[0]
-            p = score_and_suppress(c, d, opts, 300.0, 1000.0, conf=0.001)
+            p = score_and_suppress(c, d, opts, NEAR_MM, FAR_MM, conf=0.001)
             dt = time.perf_counter() - t0
             return Instances(p.boxes.astype(np.float64), p.classes, p.scores.astype(float)), dt
 
@@ -262,10 +263,7 @@ def compare_table(records: Sequence[dict[str, Any]]) -> str:
 
 def run_ctd_compare(args: Any) -> int:
     """The ``experiment ctd-compare`` command (see :mod:`pickpoint.eval.commands`)."""
-    import shlex
-    import sys
-
-    from pickpoint.eval.efficiency import machine_description
+    from pickpoint.eval.report import write_records_table
 
     if not (args.data_rgb and args.data_rgbd):
         raise ConfigError("experiment ctd-compare: give --data (ctd), --data-rgb and --data-rgbd")
@@ -280,13 +278,9 @@ def run_ctd_compare(args: Any) -> int:
     out = Path(args.out or "runs/experiment/ctd-compare").resolve()
     records = compare_rows(rows, yamls, out, args.epochs, args.imgsz, args.batch,
                            args.seeds[0], args.workers)  # fmt: skip
-    command = "pickpoint " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     table = compare_table(records)
-    (out / "records.json").write_text(json.dumps(records, indent=2))
-    (out / "table.md").write_text(
-        f"# Detectors on RGB and RGB-D (seed 002 Table 3 layout)\n\nCommand: `{command}`\n\n"
-        f"Machine: {machine_description()}\n\n{table}"
-    )
+    title = "Detectors on RGB and RGB-D (seed 002 Table 3 layout)"
+    path = write_records_table(out, title, table, records)
     print(table)
-    print(f"report: {out / 'table.md'}")
+    print(f"report: {path}")
     return 0

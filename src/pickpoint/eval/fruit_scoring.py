@@ -25,6 +25,7 @@ from scipy.optimize import linear_sum_assignment
 
 from pickpoint.errors import ShapeError
 from pickpoint.eval.coco import box_iou
+from pickpoint.eval.matching import DetectionCounts
 
 __all__ = ["FruitScore", "score_fruit_results"]
 
@@ -41,18 +42,22 @@ class FruitScore:
     centre_err_mm: list[float] = field(default_factory=list)
 
     @property
+    def counts(self) -> DetectionCounts:
+        """The TP / FP / FN counts, with precision, recall and accuracy (TP / (TP + FP + FN),
+        seed 002 §2.2.6 as read in docs/decisions.md) computed by :class:`DetectionCounts`."""
+        return DetectionCounts(self.tp, self.fp, self.fn)
+
+    @property
     def precision(self) -> float:
-        return self.tp / (self.tp + self.fp) if self.tp + self.fp else 0.0
+        return self.counts.precision
 
     @property
     def recall(self) -> float:
-        return self.tp / (self.tp + self.fn) if self.tp + self.fn else 0.0
+        return self.counts.recall
 
     @property
     def accuracy(self) -> float:
-        """TP / (TP + FP + FN), seed 002 §2.2.6 as read in docs/decisions.md."""
-        n = self.tp + self.fp + self.fn
-        return self.tp / n if n else 0.0
+        return self.counts.accuracy
 
     def median(self, name: str) -> float:
         v = np.asarray(getattr(self, name), np.float64)

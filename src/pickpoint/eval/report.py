@@ -12,7 +12,38 @@ import numpy as np
 from pickpoint.eval.experiments import METRIC_COLUMNS, _slug
 from pickpoint.eval.points import HIST_EDGES_PX
 
-__all__ = ["aggregate", "write_tables", "write_plots", "write_report"]
+__all__ = [
+    "aggregate",
+    "command_line",
+    "write_plots",
+    "write_records_table",
+    "write_report",
+    "write_tables",
+]
+
+
+def command_line() -> str:
+    """The ``pickpoint ...`` command this process runs, quoted for a shell (for reports)."""
+    import shlex
+    import sys
+
+    return "pickpoint " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def write_records_table(out: str | Path, title: str, table: str, records: Sequence[Any]) -> Path:
+    """``records.json`` and ``table.md`` (title, command, machine, then ``table``) in ``out``;
+    returns the path of ``table.md``."""
+    import json
+
+    from pickpoint.eval.efficiency import machine_description
+
+    out = Path(out)
+    (out / "records.json").write_text(json.dumps(list(records), indent=2))
+    path = out / "table.md"
+    path.write_text(
+        f"# {title}\n\nCommand: `{command_line()}`\n\nMachine: {machine_description()}\n\n{table}"
+    )
+    return path
 
 
 def aggregate(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:

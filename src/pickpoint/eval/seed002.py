@@ -30,6 +30,7 @@ from pickpoint.eval.coco import average_precision
 from pickpoint.eval.dataset import SplitData, resolve_data_yaml
 from pickpoint.eval.instances import Instances
 from pickpoint.eval.matching import detection_counts
+from pickpoint.rgbd.encode import FAR_MM, NEAR_MM
 
 __all__ = ["NMS_ROWS", "NMSRow", "detection_metrics", "nms_experiment", "split_depths"]
 
@@ -112,8 +113,8 @@ def nms_experiment(
     imgsz: int,
     rows: Sequence[NMSRow] = NMS_ROWS,
     iou: float = 0.5,
-    near_mm: float = 300.0,
-    far_mm: float = 1000.0,
+    near_mm: float = NEAR_MM,
+    far_mm: float = FAR_MM,
     gate: float = 0.1,
     log=print,
 ) -> list[dict[str, Any]]:

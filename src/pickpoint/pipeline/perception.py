@@ -223,7 +223,8 @@ class HarvestPerception:
         t1 = time.perf_counter()
         inputs = None
         if self.method.needs_frame:
-            color = frame.registered().color if isinstance(frame, RGBDFrame) else None
+            # registration maps depth into the colour camera; the colour image is unchanged
+            color = frame.color if isinstance(frame, RGBDFrame) else None
             inputs = FrameInputs(color, depth, rig)
             pred = self.method.predict(self.model, x, self.imgsz, frame=inputs)
         else:

@@ -33,6 +33,7 @@ target is the fruit centre, not its front surface.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar
@@ -222,7 +223,7 @@ class CTD(Method):
             except ConfigError as exc:
                 raise ConfigError(f"{model_name}: method_options of the model: {exc}") from None
 
-    @property
+    @functools.cached_property
     def pickable_ids(self) -> tuple[int, ...]:
         """Seed 002 detects one target type (§2.2.5 (2)): with the default
         ``pickable_names`` (the bunch task's ``pickable``), every class of the model is a
@@ -242,7 +243,11 @@ class CTD(Method):
         h, w = mask.shape
         return merge_patches(kept, (w, h), o.merge_gap_px, o.merge_border_px)
 
-    def _candidates(self, model: Any, x: np.ndarray, imgsz: int, frame: FrameInputs):
+    def candidates(
+        self, model: Any, x: np.ndarray, imgsz: int, frame: FrameInputs
+    ) -> tuple[Candidates, np.ndarray]:
+        """Pre-NMS candidates of one frame (step 2), boxes in frame pixels, and the merged ROI
+        patches run ((M, 4) int64 ``x0, y0, x1, y1``; none in full-frame mode)."""
         o, cfg = self.options, self.config
         if o.input_mode == "full":
             c = raw_candidates(model, [x], imgsz, o.candidate_conf, cfg.device)[0]
@@ -291,7 +296,7 @@ class CTD(Method):
                 "geometry are computed from it; pass an RGBDFrame with depth"
             )
         o, cfg = self.options, self.config
-        cand, patches = self._candidates(model, x, imgsz, frame)
+        cand, patches = self.candidates(model, x, imgsz, frame)
         conf = cfg.conf if o.min_score is None else o.min_score
         return score_and_suppress(cand, frame.depth_mm, o, cfg.near_mm, cfg.far_mm, conf,
                                   patches)  # fmt: skip
