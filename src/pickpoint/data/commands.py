@@ -34,6 +34,10 @@ def _synth(args: argparse.Namespace) -> int:
     # --size wins over the file's width/height; without either, SynthParams' defaults
     size = {"width": args.size[0], "height": args.size[1]} if args.size else {}
     if isinstance(base, dict):
+        if args.task == "tomato":  # seed 001's large-tomato defaults under the file's values
+            from pickpoint.data.synth.tomato_scene import TOMATO_PARAMS
+
+            base = {**TOMATO_PARAMS, **base}
         base = {**base, **size}
     params = SynthParams.from_dict(base, where=args.params or None)
     stats = write_dataset(
@@ -53,6 +57,15 @@ def _synth(args: argparse.Namespace) -> int:
         task=args.task,
     )
     d = stats.to_dict()
+    if args.task == "tomato":
+        print(
+            f"wrote {d['images']} images from {d['frames']} frames to {args.out} "
+            f"(train/val/test {d['per_split']['train']}/{d['per_split']['val']}/"
+            f"{d['per_split']['test']}); tomatoes: {d['tomatoes_pickable']} pickable "
+            f"({d['stem_boxes']} with a stem box), {d['tomatoes_immature']} immature; "
+            f"{stats.frames / max(stats.seconds, 1e-9):.1f} frames/s"
+        )
+        return 0
     if args.task == "fruit":
         print(
             f"wrote {d['images']} images from {d['frames']} frames to {args.out} "
@@ -150,11 +163,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default="8:1:1", help="train:val:test ratios (default 8:1:1)")
     p.add_argument(
         "--task",
-        choices=("bunch", "fruit"),
+        choices=("bunch", "fruit", "tomato"),
         default="bunch",
         help="what is labelled: bunch = pickable/non-pickable bunches with their picking point "
         "(seed 000, a pose dataset); fruit = one box per visible ripe fruit, with 3D centre, "
-        "diameter and 'fully exposed' in the ground truth (seed 002, a detection dataset)",
+        "diameter and 'fully exposed' in the ground truth (seed 002, a detection dataset); "
+        "tomato = large tomatoes, 4 classes (tomato+stem, stem, tomato, immature) and 4 "
+        "keypoints (pedicel, calyx, centre, bottom) (seed 001 §2.2, a pose dataset)",
     )
     p.add_argument(
         "--augment",
@@ -175,10 +190,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--encoding",
         choices=encoding_names(),
-        default="bgrd",
+        default=None,
         help="input encoding of the training images, as the model's input_encoding: "
         + "; ".join(f"{n} = {get_encoding(n).order_text}" for n in encoding_names())
-        + " (default bgrd, seed 000)",
+        + " (default: bgrd, seed 000; rgb for --task tomato, seed 001)",
     )
     p.add_argument("--params", help="YAML file with SynthParams fields to override")
     p.add_argument("--coco", action="store_true", help="also write COCO keypoints JSON per split")

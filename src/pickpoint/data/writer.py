@@ -64,13 +64,27 @@ from pickpoint.data.output import _mark_incomplete as _mark_incomplete
 from pickpoint.data.output import _prepare_out as _prepare_out
 from pickpoint.data.split import SPLITS, split_sources
 from pickpoint.data.synth import CLASS_NAMES, SceneGenerator, SynthFrame, SynthParams
+from pickpoint.data.synth.tomato_scene import TOMATO_PARAMS, generate_tomato_scene
+from pickpoint.data.tomato_task import FLIP_IDX as TOMATO_FLIP_IDX
+from pickpoint.data.tomato_task import KPT_NAMES as TOMATO_KPT_NAMES
+from pickpoint.data.tomato_task import (
+    LABELME_KPT_NAMES,
+    TOMATO_CLASS_NAMES,
+    draw_tomato_labels,
+    target_objects,
+    tomato_gt_entry,
+    tomato_targets,
+)
 from pickpoint.errors import ConfigError
 from pickpoint.files import INCOMPLETE_MARKER
 from pickpoint.progress import progress as progress_bar
 
 KPT_NAMES = ("p1",)  # the picking point (seed 000 Fig. 3)
-#: What ``--task`` can label: bunches with a picking point (seed 000) or single fruits (seed 002).
-TASKS = ("bunch", "fruit")
+#: What ``--task`` can label: bunches with a picking point (seed 000), single fruits (seed 002)
+#: or large tomatoes with four classes and four keypoints (seed 001).
+TASKS = ("bunch", "fruit", "tomato")
+#: The input encoding each task writes when none is given: the seed's own input.
+TASK_ENCODINGS = {"bunch": "bgrd", "fruit": "bgrd", "tomato": "rgb"}
 
 
 @dataclass
@@ -85,6 +99,9 @@ class DatasetStats:
     ripe_targets: int = 0
     fully_exposed_targets: int = 0
     ripeness: dict[str, int] = field(default_factory=dict)
+    tomatoes_pickable: int = 0
+    tomatoes_immature: int = 0
+    stem_boxes: int = 0
     seconds: float = 0.0
 
     @property
@@ -104,6 +121,9 @@ class DatasetStats:
             "ripe_targets": self.ripe_targets,
             "fully_exposed_targets": self.fully_exposed_targets,
             "ripeness": dict(sorted(self.ripeness.items())),
+            "tomatoes_pickable": self.tomatoes_pickable,
+            "tomatoes_immature": self.tomatoes_immature,
+            "stem_boxes": self.stem_boxes,
         }
 
 
@@ -125,7 +145,7 @@ def write_dataset(
     progress: bool = True,
     sheet_frames: int = 6,
     overwrite: bool = False,
-    encoding: str = "bgrd",
+    encoding: str | None = None,
     task: str = "bunch",
 ) -> DatasetStats:
     """Generate ``n`` frames into ``out`` (see the module docstring for the layout).
@@ -134,10 +154,14 @@ def write_dataset(
     (:func:`pickpoint.rgbd.encodings.encoding_names`: ``rgb``, ``bgrd``, ``ctd``); it is
     recorded with its channel count in ``data.yaml`` (``encoding:``, ``channels:``), and each
     4-channel image's marker names it. The raw colour/depth/ground truth do not depend on it.
+    ``None`` takes the task's own (:data:`TASK_ENCODINGS`: ``bgrd``, for seed 001 ``rgb``).
 
     ``task`` names what is labelled: ``bunch`` (seed 000: pickable / non-pickable bunches with
     their picking point, a pose dataset) or ``fruit`` (seed 002: one box per visible ripe fruit,
-    a detection dataset without keypoints; :mod:`pickpoint.data.fruit_task`).
+    a detection dataset without keypoints; :mod:`pickpoint.data.fruit_task`) or ``tomato``
+    (seed 001: large tomatoes, four classes and four keypoints, :mod:`pickpoint.data.tomato_task`;
+    ``params=None`` then means :class:`SynthParams` with
+    :data:`~pickpoint.data.synth.tomato_scene.TOMATO_PARAMS` applied).
 
     ``out`` carries :data:`pickpoint.files.INCOMPLETE_MARKER` from before the first file until
     after the last one, so an interrupted run (Ctrl-C, a full disk) leaves a folder that
@@ -154,6 +178,9 @@ def write_dataset(
     from pickpoint.rgbd.encode import FAR_MM, NEAR_MM
     from pickpoint.rgbd.encodings import get_encoding, write_encoded_image
 
+    if task not in TASKS:
+        raise ConfigError(f"synth: --task must be one of {', '.join(TASKS)}, got {task!r}")
+    encoding = TASK_ENCODINGS[task] if encoding is None else encoding
     try:
         enc = get_encoding(encoding)
     except ConfigError as exc:
@@ -162,8 +189,6 @@ def write_dataset(
         raise ConfigError(f"synth: --n must be >= 1, got {n}")
     if augment not in ("none", "x5", "x7"):
         raise ConfigError(f"synth: --augment must be none, x5 or x7, got {augment!r}")
-    if task not in TASKS:
-        raise ConfigError(f"synth: --task must be one of {', '.join(TASKS)}, got {task!r}")
     if task == "fruit" and augment == "x7":
         raise ConfigError(
             "synth: --augment x7 (seed 001 §2.3) relabels bunches by their picking point and "
@@ -173,12 +198,19 @@ def write_dataset(
         raise ConfigError(
             f"synth: occluded keypoint visibility must be 0 or 1, got {occluded_visibility}"
         )
+    if task == "tomato":
+        params = params or SynthParams().replace(**TOMATO_PARAMS)
     params = params or SynthParams()
     out = Path(out)
     _prepare_out(out, overwrite)
     _mark_incomplete(out)
-    gen = SceneGenerator(params, seed)
+    gen = SceneGenerator(params, seed, generate_tomato_scene if task == "tomato" else None)
     names, kpt_names = (FRUIT_CLASS_NAMES, ()) if task == "fruit" else (CLASS_NAMES, KPT_NAMES)
+    kpt_shape: tuple[int, int] | None = None if task == "fruit" else (1, 3)
+    flip_idx = [0]
+    if task == "tomato":
+        names, kpt_names, kpt_shape = TOMATO_CLASS_NAMES, TOMATO_KPT_NAMES, (4, 3)
+        flip_idx = list(TOMATO_FLIP_IDX)
     ids = [gen.frame_id(i) for i in range(n)]
     split_of = split_sources(ids, ratios, seed)
     raw = out / "raw"
@@ -192,7 +224,6 @@ def write_dataset(
     coco_images: dict[str, list[ImageAnn]] = {s: [] for s in SPLITS}
     sheet_list: list[SynthFrame] = []
     t0 = time.perf_counter()
-    flip_idx = [0]
     bar = progress_bar(n, "synth", enabled=progress)
     pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=WRITER_THREAD_PREFIX)
     jobs: list[Future] = []
@@ -203,6 +234,14 @@ def write_dataset(
             if task == "fruit":
                 targets = fruit_targets(frame, params)
                 ann = fruit_annotation(frame, params)
+            elif task == "tomato":
+                tomatoes = tomato_targets(frame, params)
+                ann = ImageAnn(
+                    f"{fid}.png",
+                    frame.color.shape[1],
+                    frame.color.shape[0],
+                    [o for t in tomatoes for o in target_objects(t, occluded_visibility)],
+                )
             else:
                 ann = frame_annotation(frame, occluded_visibility)
             # raw ground truth
@@ -225,6 +264,15 @@ def write_dataset(
                     entry["fruit_task"] = fruit_task_entry(t)
                     stats.ripe_targets += t.labelled
                     stats.fully_exposed_targets += t.labelled and t.fully_exposed
+            elif task == "tomato":
+                gt["task"] = "tomato"
+                gt["tomato_classes"] = list(TOMATO_CLASS_NAMES)
+                gt["tomatoes"] = [tomato_gt_entry(t, frame.instances) for t in tomatoes]
+                for t in tomatoes:
+                    if t.labelled:
+                        stats.tomatoes_pickable += t.pickable
+                        stats.tomatoes_immature += not t.pickable
+                        stats.stem_boxes += t.pickable and t.stem_box is not None
             (raw / f"{fid}.json").write_text(
                 json.dumps(gt, separators=(",", ":")), encoding="utf-8"
             )
@@ -234,8 +282,13 @@ def write_dataset(
             if augment == "x5":
                 variants = augment_x5(sample, rng_aug, None if task == "fruit" else flip_idx)
             elif augment == "x7":
+                # seed 001's classes are ripeness stages, not the visibility of a point: no
+                # relabelling of objects whose keypoint an augmentation hid
                 variants = augment_x7(
-                    sample, rng_aug, pickable_rule=(0, 1), keep_occluded=occluded_visibility == 1
+                    sample,
+                    rng_aug,
+                    pickable_rule=None if task == "tomato" else (0, 1),
+                    keep_occluded=occluded_visibility == 1,
                 )
             else:
                 variants = [("orig", sample)]
@@ -271,11 +324,14 @@ def write_dataset(
                 d = out / "labelme" / split
                 d.mkdir(parents=True, exist_ok=True)
                 lm = labelme_fmt.to_labelme(
-                    ann, names, kpt_names, image_path=f"../../raw/{fid}_color.png"
+                    ann,
+                    names,
+                    LABELME_KPT_NAMES if task == "tomato" else kpt_names,
+                    image_path=f"../../raw/{fid}_color.png",
                 )
                 (d / f"{fid}.json").write_text(json.dumps(lm, indent=1), encoding="utf-8")
             stats.frames += 1
-            for b in frame.labels.bunches:
+            for b in frame.labels.bunches if task == "bunch" else ():
                 if b.labelled:
                     stats.pickable += b.cls == 0
                     stats.non_pickable += b.cls == 1
@@ -304,13 +360,16 @@ def write_dataset(
         # so that no background thread writes into OUT after this function has returned.
         pool.shutdown(wait=True, cancel_futures=True)
         bar.close()
+    extra = {"encoding": enc.name, "task": "detect" if task == "fruit" else "pose"}
+    if task == "tomato":
+        extra["kpt_names"] = {i: list(kpt_names) for i in range(len(names))}  # Ultralytics form
     write_data_yaml(
         out / "data.yaml",
         names,
-        None if task == "fruit" else (1, 3),
+        kpt_shape,
         None if task == "fruit" else flip_idx,
         channels=enc.channels,
-        extra={"encoding": enc.name, "task": "detect" if task == "fruit" else "pose"},
+        extra=extra,
     )
     if coco:
         (out / "annotations").mkdir(exist_ok=True)
@@ -318,7 +377,10 @@ def write_dataset(
             doc = coco_fmt.to_coco(coco_images[s], names, kpt_names)
             (out / "annotations" / f"{s}.json").write_text(json.dumps(doc), encoding="utf-8")
     if sheet and sheet_list:
-        draw = (lambda f: draw_fruit_labels(f, params)) if task == "fruit" else None
+        draw = {
+            "fruit": lambda f: draw_fruit_labels(f, params),
+            "tomato": lambda f: draw_tomato_labels(f, params),
+        }.get(task)
         _imwrite(
             out / "contact_sheet.png", contact_sheet(sheet_list, draw=draw)[..., ::-1], level=9
         )

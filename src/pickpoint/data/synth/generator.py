@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -54,8 +55,16 @@ class SceneGenerator:
     any order or in parallel and the files are byte-identical for the same seed and parameters.
     """
 
-    def __init__(self, params: SynthParams | None = None, seed: int = 0) -> None:
+    def __init__(
+        self,
+        params: SynthParams | None = None,
+        seed: int = 0,
+        scene_builder: Callable[[SynthParams, np.random.Generator], Scene] | None = None,
+    ) -> None:
         self.params = params or SynthParams()
+        #: draws a scene from (params, rng): the cherry-tomato greenhouse by default,
+        #: :func:`~pickpoint.data.synth.tomato_scene.generate_tomato_scene` for seed 001
+        self.scene_builder = scene_builder or generate_scene
         if not isinstance(seed, int | np.integer) or seed < 0:
             raise ConfigError(f"SceneGenerator: seed must be an int >= 0, got {seed!r}")
         self.seed = int(seed)
@@ -68,7 +77,7 @@ class SceneGenerator:
         if index < 0:
             raise ConfigError(f"SceneGenerator.frame: index must be >= 0, got {index}")
         rng = np.random.default_rng([self.seed, int(index)])
-        scene = generate_scene(self.params, rng)
+        scene = self.scene_builder(self.params, rng)
         return self.render_scene(scene, rng, self.frame_id(index))
 
     def render_scene(

@@ -372,6 +372,8 @@ class Scene:
     capsules: list[Capsule] = field(default_factory=list)
     leaflets: list[Leaflet] = field(default_factory=list)
     bunches: list[Bunch] = field(default_factory=list)
+    #: large tomatoes of the seed 001 task (:mod:`pickpoint.data.synth.tomato_scene`)
+    tomatoes: list[Any] = field(default_factory=list)
     lighting: Lighting | None = None
     background_seed: int = 0
     background_depth_m: float = 3.0
