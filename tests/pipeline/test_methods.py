@@ -169,10 +169,11 @@ def test_starbl_on_the_generic_driver_reproduces_the_previous_pipeline():
 
 
 def test_models_without_a_method_of_their_own_are_told_to_choose(rig):
-    """Seeds 001-003 have networks but no post-processing yet: no method is guessed for them."""
+    """A network without post-processing of its own (seed 003's detector, for now) gets no
+    guessed method; seed 001's names its own."""
     import pickpoint.models as pm
 
-    for name, kw in (("yolo-tmppd", {"scale": "n", "channels": 4}), ("yolo-scm", {"scale": "n"})):
-        model = pm.create(name, **kw)
-        with pytest.raises(ConfigError, match="names no method .* choose one with --method"):
-            method_for_model(model)
+    model = pm.create("yolo-scm", scale="n")
+    with pytest.raises(ConfigError, match="names no method .* choose one with --method"):
+        method_for_model(model)
+    assert method_for_model(pm.create("yolo-tmppd", scale="n")) == "tmppd"

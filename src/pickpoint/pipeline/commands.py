@@ -2,7 +2,8 @@
 ``pickpoint bag-info``: the topics of a recording.
 
 Writes ``<frame>.json``, ``overlays/<frame>.png`` and one line per frame in ``results.jsonl``
-(flushed per frame, so the file only ever holds complete lines). A frame that fails is named on
+(flushed per frame, so the file only ever holds complete lines), and the frames' ``counts``
+summed in ``yield.json`` (:mod:`pickpoint.pipeline.tally`). A frame that fails is named on
 stderr, skipped and counted; the summary is always printed; the exit code is 1 when any frame
 failed. Ctrl-C lets the frame in progress finish, prints the summary and exits 130 (docs/trust.md).
 """
@@ -17,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pickpoint.models.checkpoints import add_trust_argument, with_trust
+from pickpoint.pipeline.tally import record_yield, tally_counts
 
 if TYPE_CHECKING:  # numpy is imported by the handlers (``pickpoint --help`` stays fast)
     import numpy as np
@@ -269,6 +271,7 @@ def run_detect(
                 close()  # a recording's stream, a camera's pipeline
         # a Ctrl-C during the last frame, which then finished, leaves a complete run
         interrupted = interrupted or (stop.requested and not finished)
+    record_yield(out, results, write)  # yield.json, also for an interrupted run
     if interrupted:
         raise DetectInterrupted(results, failures, total)
     return results, failures
@@ -294,6 +297,8 @@ def print_summary(results, failures, out: Path, stream=None, total: int | None =
     n_targets = int(np.sum([len(r) for r in results])) if results else 0
     done = len(results) + len(failures)
     stopped = f"; stopped after {done} of {total} frames" if total and done < total else ""
+    if line := tally_counts(results).line():  # summed frame counts, e.g. seed 001 yield
+        print(line, file=stream)
     print(f"{len(results)} frames, {n_targets} targets, {len(failures)} failed{stopped}; "
           f"results in {out}", file=stream)  # fmt: skip
 

@@ -15,6 +15,7 @@ channels: 3
 input_order: BGR
 input_encoding: rgb # pickpoint.rgbd.encodings: colour only
 kpt_loss: oks
+method: tmppd # pickpoint.pipeline.methods: grasp points by angle bisectors, cut point, yield (seed 001 §3.5)
 scales: # [depth, width, max_channels]
   s: [0.33, 0.50, 1024]
   n: [0.33, 0.25, 1024]

@@ -1,12 +1,12 @@
 """Per-seed post-processing plug-ins of :class:`pickpoint.pipeline.HarvestPerception`.
 
-One module per seed; each registers itself. Today: ``starbl`` (seed 000) and ``ctd``
-(seed 002). See
+One module per seed; each registers itself. Today: ``starbl`` (seed 000), ``tmppd`` (seed 001)
+and ``ctd`` (seed 002). See
 :mod:`pickpoint.pipeline.methods.base` for the interface and for methods defined outside
 pickpoint.
 """
 
-from pickpoint.pipeline.methods import ctd, starbl  # noqa: F401  (register themselves)
+from pickpoint.pipeline.methods import ctd, starbl, tmppd  # noqa: F401  (register themselves)
 from pickpoint.pipeline.methods.base import (
     METHODS,
     FrameInputs,
