@@ -39,6 +39,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pickpoint.demo",
     "pickpoint.pipeline.commands",
     "pickpoint.eval.commands",
+    "pickpoint.eval.explain_commands",
     "pickpoint.models.commands",
     "pickpoint.data.commands",
 )

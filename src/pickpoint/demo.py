@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-__all__ = ["run_core_demo", "run_fruit_demo", "run_harvest_demo", "register"]
+__all__ = ["run_core_demo", "run_fruit_demo", "run_harvest_demo", "run_tomato_demo", "register"]
 
 
 def run_core_demo(out_dir: str | Path = "runs/demo/core") -> dict[str, Path]:
@@ -67,16 +67,17 @@ def run_core_demo(out_dir: str | Path = "runs/demo/core") -> dict[str, Path]:
     return paths
 
 
-def _perceive_scenes(out: Path, perceive, n_frames: int, seed: int):
-    """Yield ``(synth frame, result)`` for ``n_frames`` generated scenes, after
-    writing each result's JSON, its line of ``results.jsonl`` and its overlay into ``out``."""
+def _perceive_scenes(out: Path, perceive, n_frames: int, seed: int, gen=None):
+    """Yield ``(synth frame, result)`` for ``n_frames`` generated scenes (``gen``: a
+    ``SceneGenerator``, default the bunch scenes of ``seed``), after writing each result's JSON,
+    its line of ``results.jsonl`` and its overlay into ``out``."""
     import cv2
 
     from pickpoint.data.synth import SceneGenerator
     from pickpoint.pipeline import draw_result
 
     out.mkdir(parents=True, exist_ok=True)
-    gen = SceneGenerator(seed=seed)
+    gen = gen or SceneGenerator(seed=seed)
     with open(out / "results.jsonl", "w") as jsonl:
         for i in range(n_frames):
             synth = gen.frame(i)
@@ -149,8 +150,59 @@ def run_fruit_demo(
     return results, score_fruit_results(results, frames), lines
 
 
+def run_tomato_demo(
+    out_dir: str | Path = "runs/demo-tmppd", n_frames: int = 4, seed: int = 2026,
+    model: str = "default",
+):  # fmt: skip
+    """Seed 001 on fresh large-tomato scenes: pickable tomatoes with cut point p1 and grasp
+    points 4/7/8, immature ones counted for yield, scored against the generator
+    (docs/model-card-tmppd.md). Returns (results, score, lines)."""
+    from pickpoint.data.synth import SceneGenerator, SynthParams
+    from pickpoint.data.synth.tomato_scene import TOMATO_PARAMS, generate_tomato_scene
+    from pickpoint.eval.tomato_scoring import score_tomato_results
+    from pickpoint.pipeline import HarvestPerception, PerceptionConfig
+    from pickpoint.pipeline.tally import tally_counts
+
+    params = SynthParams().replace(**TOMATO_PARAMS)
+    gen = SceneGenerator(params, seed, generate_tomato_scene)
+    perceive = HarvestPerception(model, config=PerceptionConfig(method="tmppd"))
+    results, frames, lines = [], [], []
+    for synth, res in _perceive_scenes(Path(out_dir), perceive, n_frames, seed, gen):
+        results.append(res)
+        frames.append(synth)
+        d = score_tomato_results([res], [synth], params).to_dict()
+        lines.append(
+            f"{res.frame_id}: {res.counts.get('pickable', 0)} pickable tomatoes vs "
+            f"{d['pickable_targets']} labelled (P {d['precision']:.2f} R {d['recall']:.2f}), "
+            f"{res.counts.get('immature', 0)} immature vs {d['immature_true']}; cut point "
+            f"median {d['median_cut_error_px_640']:.1f} px / {d['median_cut_error_mm']:.1f} mm; "
+            f"{sum(res.timings_ms.values()):.0f} ms"
+        )
+        for rank, k in enumerate(res.harvest_sequence[:3]):
+            cut = res.point("cut")["xyz_base"][k] * 1000
+            g = res.point("grasp_1")["xyz_base"][k] * 1000
+            lines.append(f"    #{rank + 1} cut at ({cut[0]:.0f}, {cut[1]:.0f}, {cut[2]:.0f}) mm, "
+                         f"grasp 4 at ({g[0]:.0f}, {g[1]:.0f}, {g[2]:.0f}) mm")  # fmt: skip
+    lines.append(f"yield over the session: {tally_counts(results).counts}")
+    return results, score_tomato_results(results, frames, params), lines
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
+    if args.method == "tmppd":
+        out = Path(args.out if args.out != "runs/demo" else "runs/demo-tmppd")
+        results, score, lines = run_tomato_demo(out, args.frames, args.seed, args.model)
+        print(f"pickpoint demo --method tmppd: {len(results)} synthetic frames (seed "
+              f"{args.seed}), model {args.model} (seed 001, YOLO-TMPPD)")  # fmt: skip
+        for line in lines:
+            print("  " + line)
+        d = score.to_dict()
+        print(f"  overall: pickable precision {d['precision']:.2f}, recall {d['recall']:.2f}; "
+              f"cut point median {d['median_cut_error_px_640']:.1f} px, "
+              f"{d['median_cut_error_mm']:.1f} mm; grasp points inside the fruit "
+              f"{d['grasp_inside_mask']:.0%}")  # fmt: skip
+        print(f"  overlays, JSON and results.jsonl in {out.resolve()}")
+        return 0
     if args.method == "ctd":
         out = Path(args.out if args.out != "runs/demo" else "runs/demo-ctd")
         results, score, lines = run_fruit_demo(out, args.frames, args.seed, args.model)
@@ -187,7 +239,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=2026, help="scene seed (default 2026)")
     p.add_argument("--model", default="default", help="'default' (the method's shipped model) "
                    "or a .pt checkpoint")  # fmt: skip
-    p.add_argument("--method", choices=("starbl", "ctd"), default="starbl",
-                   help="starbl: bunches and their cutting point (seed 000, default); ctd: single "
+    p.add_argument("--method", choices=("starbl", "tmppd", "ctd"), default="starbl",
+                   help="starbl: bunches and their cutting point (seed 000, default); tmppd: "
+                   "large tomatoes, ripeness, cut and grasp points, yield (seed 001); ctd: single "
                    "ripe fruit with diameter and gripper opening (seed 002)")  # fmt: skip
     p.set_defaults(func=_cmd_demo)

@@ -330,3 +330,29 @@ def test_one_fruit_seen_as_two_stages_is_counted_once():
     assert ripeness_duplicates(boxes, conf, ripe, 0.7).tolist() == [False, True, True, True]
     assert ripeness_duplicates(boxes, conf, ripe, 1.0).all()
     assert ripeness_duplicates(boxes, conf, ripe, 0.45).tolist() == [False, True, True, False]
+
+
+def test_min_conf_is_the_models_operating_point():
+    from pickpoint.errors import ConfigError as CE
+    from pickpoint.pipeline.methods.tmppd import TMPPDOptions
+
+    assert TMPPDOptions.from_mapping({"min_conf": 0.25}).min_conf == 0.25
+    assert TMPPDOptions().min_conf is None
+    with pytest.raises(CE, match=r"min_conf: expected \(0.0, 1.0\], got 0"):
+        TMPPDOptions(min_conf=0)
+
+    class Model:
+        def predict(self, x, **kw):
+            self.kw = kw
+            return ["r"]
+
+    from pickpoint.pipeline import PerceptionConfig
+    from pickpoint.pipeline.methods.tmppd import TMPPD
+
+    names = dict(enumerate(("tomato_stem", "stem", "tomato", "immature")))
+    m, model = TMPPD(PerceptionConfig(conf=0.4), names), Model()
+    m.predict(model, np.zeros((4, 4, 3), np.uint8), 320)
+    assert model.kw["conf"] == 0.4
+    m = TMPPD(PerceptionConfig(conf=0.4, method_options={"min_conf": 0.15}), names)
+    m.predict(model, np.zeros((4, 4, 3), np.uint8), 320)
+    assert model.kw["conf"] == 0.15 and model.kw["imgsz"] == 320

@@ -1,5 +1,6 @@
 """The models shipped inside the package, trained by the project: StarBL-YOLO (seed 000, the
-``default``; docs/model-card.md) and YOLOv7-tiny-CTD (seed 002; docs/model-card-ctd.md)."""
+``default``; docs/model-card.md), YOLO-TMPPD (seed 001; docs/model-card-tmppd.md) and
+YOLOv7-tiny-CTD (seed 002; docs/model-card-ctd.md)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ DEFAULT_WEIGHTS = "starbl-yolo-synth.pt"
 #: method -> (shipped checkpoint, make target, model card) of each method with shipped weights.
 SHIPPED_WEIGHTS: dict[str, tuple[str, str, str]] = {
     "starbl": (DEFAULT_WEIGHTS, "default-model", "docs/model-card.md"),
+    "tmppd": ("yolo-tmppd-synth.pt", "tmppd-model", "docs/model-card-tmppd.md"),
     "ctd": ("yolov7-tiny-ctd-synth.pt", "ctd-model", "docs/model-card-ctd.md"),
 }
 

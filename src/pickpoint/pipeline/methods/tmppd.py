@@ -102,6 +102,9 @@ class TMPPDOptions:
         effector: a key of :data:`EFFECTOR_POINTS`.
         ripeness_iou: a ``tomato`` and an ``immature`` detection overlapping at least this much
             are one fruit; the less confident is dropped (1.0 keeps both).
+        min_conf: the detection confidence threshold of this model, its operating point
+            (``scripts/tmppd_operating_point.py`` stores it in the shipped weights' YAML as
+            ``method_options``); ``None`` uses ``PerceptionConfig.conf``.
         geometry: diameter estimator of :func:`pickpoint.rgbd.fruit.fruit_geometry`. ``cone``:
             exact anywhere in the image from the box and the central depths; the ``sphere`` fit
             selects pixels in a 15 mm band sized for cherry tomatoes, too thin for a tomato of
@@ -114,6 +117,7 @@ class TMPPDOptions:
     effector: str = "grasp_and_cut"
     geometry: str = "cone"
     ripeness_iou: float = 0.7
+    min_conf: float | None = None
 
     def __post_init__(self) -> None:
         for name, allowed in (("effector", tuple(EFFECTOR_POINTS)), ("geometry", FRUIT_METHODS)):
@@ -127,6 +131,7 @@ class TMPPDOptions:
             ("contain_min", 0.0, 1.0, True),
             ("stem_gap", 0.0, 10.0, False),
             ("ripeness_iou", 0.0, 1.0, True),
+            *((("min_conf", 0.0, 1.0, True),) if self.min_conf is not None else ()),
         ):
             v = getattr(self, name)
             bad = isinstance(v, bool) or not isinstance(v, int | float)
@@ -323,8 +328,13 @@ class TMPPD(Method):
         _ = self.class_ids  # refuse wrong class names before the first frame
 
     def predict(self, model: Any, x: np.ndarray, imgsz: int, frame: FrameInputs | None = None):
-        """The network as every pose method runs it; the frame is used by :meth:`postprocess`."""
-        return super().predict(model, x, imgsz)
+        """The network as every pose method runs it, at the model's own operating point
+        (option ``min_conf``) when it has one; the frame is used by :meth:`postprocess`."""
+        cfg = self.config
+        conf = cfg.conf if self.options.min_conf is None else self.options.min_conf
+        return model.predict(
+            x, imgsz=imgsz, conf=conf, iou=cfg.iou, device=cfg.device, verbose=False
+        )[0]
 
     def _keypoints(self, pred: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
         """(n, 4, 2) keypoints and (n, 4) confidences, NaN where below ``keypoint_conf``."""
