@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench lint venv clean default-model ctd-model
+.PHONY: demo test bench lint venv clean default-model ctd-model tmppd-model
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -58,6 +58,22 @@ ctd-model: $(STAMP)
 	    --out src/pickpoint/weights/yolov7-tiny-ctd-synth.pt
 	$(BIN)/python scripts/ctd_model_card.py src/pickpoint/weights/yolov7-tiny-ctd-synth.pt \
 	    --train-run runs/train/ctd-s0
+
+# Retrain the shipped seed 001 model exactly as docs/model-card-tmppd.md records (CPU: about
+# 2 h with other jobs beside it).
+TMPPD_DS := datasets/tomato-s0
+tmppd-model: $(STAMP)
+	$(BIN)/pickpoint synth --task tomato --out $(TMPPD_DS) --n 500 --seed 0 --size 640x480 \
+	    --overwrite --quiet
+	$(BIN)/pickpoint train --model yolo-tmppd --data $(TMPPD_DS)/data.yaml --epochs 30 \
+	    --imgsz 320 --batch 8 --workers 2 --seed 0 --project $(CURDIR)/runs/train \
+	    --name tmppd-s0 --set cache=ram --set close_mosaic=8 --set plots=False --set nbs=8 \
+	    --set exist_ok=True
+	mkdir -p src/pickpoint/weights
+	$(BIN)/python scripts/tmppd_operating_point.py runs/train/tmppd-s0/weights/best.pt \
+	    --out src/pickpoint/weights/yolo-tmppd-synth.pt
+	$(BIN)/python scripts/tmppd_model_card.py src/pickpoint/weights/yolo-tmppd-synth.pt \
+	    --train-run runs/train/tmppd-s0
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info src/*.egg-info

@@ -356,3 +356,15 @@ def test_min_conf_is_the_models_operating_point():
     m = TMPPD(PerceptionConfig(conf=0.4, method_options={"min_conf": 0.15}), names)
     m.predict(model, np.zeros((4, 4, 3), np.uint8), 320)
     assert model.kw["conf"] == 0.15 and model.kw["imgsz"] == 320
+
+
+def test_yield_counts_only_the_fruit_inside_the_working_distance(tmppd_model, rig):
+    p = HarvestPerception(tmppd_model, rig, config=PerceptionConfig(keypoint_conf=0.5))
+    depth = np.full((480, 640), 600, np.uint16)
+    depth[:, 400:] = 1500  # tomato B behind the working distance (300-1000 mm)
+    res = p.postprocess(scene(*SCENE), depth, rig, 640, 480, "f")
+    assert res.dropped_out_of_range == 1
+    assert res.counts == {"immature": 1, "pickable": 1}  # the method itself saw 2 pickable
+    depth[:, :] = 1500  # nothing in reach: nothing counted
+    res = p.postprocess(scene(*SCENE), depth, rig, 640, 480, "f")
+    assert res.counts == {"immature": 0, "pickable": 0} and len(res) == 0

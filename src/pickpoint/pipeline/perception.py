@@ -337,7 +337,7 @@ class HarvestPerception:
             model=self.model_name,
             method=self.method.name,
             image_size=(width, height),
-            counts=kept.counts,
+            counts=self.method.final_counts(kept),
             clusters=_remap_clusters(kept.clusters, sel),
             dropped_out_of_range=int(out_of_range.sum()),
             timings_ms={"post": (t1 - t0) * 1e3, "3d": (t2 - t1) * 1e3},

@@ -13,8 +13,9 @@ nothing), prints the sums in its summary and writes them to ``yield.json`` in th
 A run whose frames report no counts writes no ``yield.json`` (and removes one left in the
 folder by an earlier run, so that the folder never holds another run's tally) and prints no
 yield line. The sums are per-frame counts added up, not distinct fruit: a tomato seen in three
-overlapping frames counts three times (there is no tracking); counts are taken before the
-working-distance filter, as the method reports them.
+overlapping frames counts three times (there is no tracking); the method says what it counts
+(``tmppd`` counts the targets inside the working distance, :meth:`~pickpoint.pipeline.methods.
+tmppd.TMPPD.final_counts`).
 """
 
 from __future__ import annotations

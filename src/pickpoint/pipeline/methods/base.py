@@ -197,6 +197,12 @@ class Method(ABC):
             x, imgsz=imgsz, conf=cfg.conf, iou=cfg.iou, device=cfg.device, verbose=False
         )[0]
 
+    def final_counts(self, kept: MethodOutput) -> dict[str, int]:
+        """The frame's counts for the result, given the targets the shared 3D stage kept (after
+        the working-distance filter and duplicate removal); default: the method's own counts.
+        Methods that count targets (seed 001's yield) recount the kept ones here."""
+        return dict(kept.counts)
+
     @abstractmethod
     def postprocess(self, pred: Any) -> MethodOutput:
         """Ultralytics ``Results`` -> :class:`MethodOutput` (pixels, before any depth)."""

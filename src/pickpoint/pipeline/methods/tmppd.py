@@ -33,8 +33,9 @@ calyx-fruit union (top of the fruit), p3 fruit centre, p4 bottom. Post-processin
    four types uses; option ``effector`` (default ``grasp_and_cut``, the type the paper works
    for) chooses one. A pickable tomato is *actionable* (gets a place in the harvest order) only
    when all its effector's points are present; attribute ``x_effector_ready`` (0/1) says so.
-6. **Yield** (§3.5): ``counts = {"immature": n3, "pickable": n2}`` per frame, the detections
-   before the working-distance filter; ``pickpoint detect`` sums them
+6. **Yield** (§3.5): ``counts = {"immature": n3, "pickable": n2}`` per frame, the targets the
+   shared 3D stage keeps (inside the working distance: the row in front of the robot, not the
+   fruit seen through it; :meth:`TMPPD.final_counts`); ``pickpoint detect`` sums them
    (:mod:`pickpoint.pipeline.tally`).
 
 Attributes: ``ripeness`` (0 immature, 1 pickable; names :data:`RIPENESS_NAMES`),
@@ -397,6 +398,12 @@ class TMPPD(Method):
         out.counts = {"immature": int(n - ripe.sum()), "pickable": int(ripe.sum())}
         out.actionable = ready
         return out
+
+    def final_counts(self, kept: MethodOutput) -> dict[str, int]:
+        """Yield counts of the targets kept after the working-distance filter (step 6)."""
+        ids = self.class_ids
+        return {"immature": int((kept.class_id == ids["immature"]).sum()),
+                "pickable": int((kept.class_id == ids["tomato"]).sum())}  # fmt: skip
 
     def _tomato_points(self, rows, det, cls, xyxy, det_conf, kxy, kconf, xy, pc, comb_conf,
                        stem_conf) -> None:  # fmt: skip
