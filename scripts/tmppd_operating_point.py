@@ -48,8 +48,9 @@ def main() -> None:
         perceive = HarvestPerception(args.weights, config=cfg)
         results = [perceive(f) for f in frames]
         d = score_tomato_results(results, synth, params).to_dict()
-        row = {"min_conf": mc, **{k: d[k] for k in ("precision", "recall", "f1",
-               "immature_count_error_mean", "median_cut_error_px_640", "pck10_px_640")}}  # fmt: skip
+        keys = ("precision", "recall", "f1", "immature_count_error_mean",
+                "median_cut_error_px_640", "pck10_px_640")  # fmt: skip
+        row = {"min_conf": mc, **{k: d[k] for k in keys}}
         grid.append(row)
         print(row, flush=True)
     best = max(grid, key=lambda g: (g["f1"], -(g["immature_count_error_mean"] or 0.0)))

@@ -1,8 +1,8 @@
 """The papers' metrics: COCO box / keypoint AP, P/R/F1, picking-point errors, ARI, mIoU, cost.
 
 Seed sections: seed 000 §2.3 (P-/NP-/PP-mAP, RMSE, R^2), seed 001 Eqs. 1-2 and Fig. 12 (OKS,
-AP, error histogram, share within 40 px), seed 002 §2.2.6 (mAP, recall, accuracy), seed 003
-§3.2-3.3 (ARI, mIoU, fwIoU).
+mAP-kp, P/R/F1, pedicel error histogram, share within 40 px; :mod:`pickpoint.eval.seed001`),
+seed 002 §2.2.6 (mAP, recall, accuracy), seed 003 §3.2-3.3 (ARI, mIoU, fwIoU).
 """
 
 import importlib
@@ -21,6 +21,9 @@ _LAZY = {
     "train_peer": "torchvision_peers",
     "FruitScore": "fruit_scoring",
     "score_fruit_results": "fruit_scoring",
+    "map_kp": "seed001",
+    "picking_point_errors": "seed001",
+    "tmppd_metrics": "seed001",
     "detection_metrics": "seed002",
     "nms_experiment": "seed002",
     "IOU_THRESHOLDS": "coco",
@@ -63,6 +66,9 @@ __all__ = [
     "train_peer",
     "FruitScore",
     "score_fruit_results",
+    "map_kp",
+    "picking_point_errors",
+    "tmppd_metrics",
     "detection_metrics",
     "nms_experiment",
     "APResult",

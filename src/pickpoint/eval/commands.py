@@ -1,11 +1,13 @@
-"""``pickpoint experiment``: seed 000 Tables 1 and 2 (``ablation``, ``compare``) and seed 002
-Tables 1 and 3 (``nms``, ``ctd-compare``) on the user's data."""
+"""``pickpoint experiment``: seed 000 Tables 1 and 2 (``ablation``, ``compare``), seed 001
+Tables 3-5 (``tmppd-convs``, ``tmppd-ablation``, ``tmppd-compare``) and seed 002 Tables 1 and 3
+(``nms``, ``ctd-compare``) on the user's data."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
+from pickpoint.eval.tmppd_runs import add_arguments as add_tmppd_arguments
 from pickpoint.models.checkpoints import add_trust_argument, with_trust
 
 __all__ = ["register"]
@@ -44,6 +46,13 @@ def _cmd_nms(args: argparse.Namespace) -> int:
 def _cmd(args: argparse.Namespace) -> int:
     from pickpoint.errors import ConfigError
 
+    if args.kind.startswith("tmppd-"):
+        from pickpoint.eval.tmppd_runs import run_tmppd_command
+
+        return run_tmppd_command(args)  # its own defaults: seed 001 recipe, CPU budget
+    for key, default in (("epochs", 100), ("imgsz", 640), ("batch", 16)):
+        if getattr(args, key) is None:
+            setattr(args, key, default)
     if args.kind == "nms":
         return _cmd_nms(args)
     if args.kind == "ctd-compare":
@@ -123,12 +132,15 @@ def _cmd(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("experiment", help="train + evaluate the papers' tables")
-    p.add_argument("kind", choices=["ablation", "compare", "nms", "ctd-compare"],
+    p.add_argument("kind", choices=["ablation", "compare", "nms", "ctd-compare", "tmppd-ablation",
+                                    "tmppd-compare", "tmppd-convs"],
                    help="ablation / compare: seed 000 Tables 1-2; nms: seed 002 Table 1 on one "
-                   "trained model; ctd-compare: seed 002 Table 3")  # fmt: skip
+                   "trained model; ctd-compare: seed 002 Table 3; tmppd-convs / -ablation / "
+                   "-compare: seed 001 Tables 3-5 on tomato data")  # fmt: skip
     p.add_argument("--data", required=True, help="Ultralytics data.yaml (ablation/compare: pose, "
                    "4-channel; nms: the seed 002 detection set with raw/ depth; ctd-compare: the "
-                   "ctd-encoded set, with --data-rgb and --data-rgbd beside it)")  # fmt: skip
+                   "ctd-encoded set, with --data-rgb and --data-rgbd beside it; tmppd-*: the "
+                   "tomato set of pickpoint synth --task tomato)")  # fmt: skip
     p.add_argument("--data-rgb", help="ctd-compare: the same frames in the rgb encoding")
     p.add_argument("--data-rgbd", help="ctd-compare: the same frames in the bgrd encoding")
     p.add_argument("--model", help="nms: the trained detector (.pt)")
@@ -136,9 +148,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--iou", type=float, default=0.5, help="nms / ctd-compare: the NMS "
                    "threshold T (default 0.5)")  # fmt: skip
     p.add_argument("--models", nargs="+", default=None, help="compare: model names")
-    p.add_argument("--epochs", type=int, default=100)
-    p.add_argument("--imgsz", type=int, default=640)
-    p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--epochs", type=int, help="default 100; tmppd-*: 20 (CPU budget)")
+    p.add_argument("--imgsz", type=int, help="default 640; tmppd-*: 320")
+    p.add_argument("--batch", type=int, help="default 16; tmppd-*: 8")
     p.add_argument("--workers", type=int, default=0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
@@ -148,8 +160,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "literally, pixels (docs/decisions.md)")  # fmt: skip
     p.add_argument("--out", help="run folder (default runs/experiment/KIND)")
     p.add_argument("--rows", nargs="+", help="train only these rows (e.g. to split the grid "
-                   "over processes); the report then lists every finished row")  # fmt: skip
+                   "over processes); the report then lists every finished row. tmppd-*: row "
+                   "keys, e.g. v8 v1 v2 v3 v4 / v8 dwconv ghostconv / v8-pose 11-pose 26-pose "
+                   "tmppd v5-pose")  # fmt: skip
     p.add_argument("--report-only", action="store_true", help="write tables and report from the "
                    "finished runs without training")  # fmt: skip
+    add_tmppd_arguments(p)
     add_trust_argument(p)
     p.set_defaults(func=with_trust(_cmd))

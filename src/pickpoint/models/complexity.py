@@ -61,14 +61,16 @@ def complexity_table(rows: list[Complexity] | None = None) -> str:
     rows = rows if rows is not None else measure_all()
     head = (
         "| model | source | ch | scale | params (M) | fused params (M) | paper params (M) | "
-        "Δ fused vs paper | GFLOPs | fused GFLOPs | paper GFLOPs |\n"
+        "Δ vs paper | GFLOPs | fused GFLOPs | paper GFLOPs |\n"
         "|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
     lines = []
     for r in rows:
         card = MODELS[r.name]
         pp = card.paper_params_m
-        delta = "–" if pp is None else f"{(r.fused_params / 1e6 - pp) / pp * 100:+.2f} %"
+        built = card.paper_basis == "built"  # the paper counted the model as built
+        n = r.params if built else r.fused_params
+        delta = "–" if pp is None else f"{(n / 1e6 - pp) / pp * 100:+.2f} %" + " (built)" * built
         lines.append(
             f"| `{r.name}` | {card.seed} | {r.channels} | {r.scale} | {r.params / 1e6:.3f} | "
             f"{r.fused_params / 1e6:.3f} | {_fmt(pp, 3)} | {delta} | {r.gflops:.1f} | "
@@ -90,8 +92,12 @@ def write_models_md(path: str | Path = "docs/models.md", imgsz: int = 640) -> Pa
         f"Complexity at {imgsz}x{imgsz}, counted by Ultralytics' own `model.info()`. "
         "*params* is the model as built (what `model.info()` prints before training); *fused* "
         "folds BatchNorm into the convolutions, which is the summary Ultralytics prints after "
-        "training and the one the papers report (seed 000's baseline 3.078 M is YOLOv8n-Pose "
-        "fused). Seed 002 reports no complexity, seed 003 only ~23 GFLOPs.\n\n"
+        "training and the one seeds 000 and 003 report (seed 000's baseline 3.078 M is "
+        "YOLOv8n-Pose fused). Seed 001's Tables 3-5 match the model *as built* instead (its "
+        "YOLOv8s baseline with 4 classes and 4 keypoints: 11.424 M / 29.6 GFLOPs as built, "
+        "11.414 M / 29.4 fused; the paper prints 11.42 / 29.6), so *Δ vs paper* compares the "
+        "fused count, or the as-built one where marked (built). Seed 002 reports no "
+        "complexity, seed 003 only ~23 GFLOPs.\n\n"
         f"{complexity_table(rows)}\n"
         "## Notes\n\n"
         f"{notes}\n"

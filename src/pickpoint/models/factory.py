@@ -73,6 +73,9 @@ class ModelCard:
     recipe: dict[str, Any] = field(default_factory=dict)
     aliases: tuple[str, ...] = ()
     note: str = ""
+    #: Which Ultralytics summary the paper's counts match: ``fused`` (Conv + BN folded, seeds
+    #: 000 and 003) or ``built`` (the model as built, seed 001's Tables 3-5).
+    paper_basis: str = "fused"
 
 
 def _ablation(suffix: str, row: str, rgbd: bool, params: float, gflops: float) -> ModelCard:
@@ -90,6 +93,73 @@ def _ablation(suffix: str, row: str, rgbd: bool, params: float, gflops: float) -
         aliases=(d_row.lower(),),
     )
 
+
+#: Seed 001 Tables 3 and 4: the YOLOv8s baseline and YOLO-TMPPD's ablation rows (v4 is
+#: ``yolo-tmppd``), with the paper's params / GFLOPs. Seed 001's figures match Ultralytics' summary
+#: of the model *as built* (unfused: 11.424 M / 29.6 GFLOPs for the baseline), not the fused one
+#: that seed 000 quotes (docs/decisions.md, "Seed 001 complexity is the unfused count").
+_SEED001_VARIANTS = (
+    ModelCard(
+        "yolov8s-pose-tomato",
+        "yolov8s-pose-tomato.yaml",
+        "pose",
+        "s",
+        "seed 001 Tables 3-5 'YOLOv8' baseline",
+        11.42,
+        29.6,
+        RECIPE_SEED001,
+        paper_basis="built",
+        note="stock YOLOv8s-pose layout with 4 classes and 4 keypoints; seed 001 counts unfused",
+    ),
+    ModelCard(
+        "yolo-tmppd-v1",
+        "yolo-tmppd-v1.yaml",
+        "pose",
+        "s",
+        "seed 001 Table 4 v1 (+DWConv), Table 3 YOLO-DWConv",
+        9.86,
+        25.9,
+        RECIPE_SEED001,
+        paper_basis="built",
+        aliases=("yolo-tmppd-dwconv",),
+        note="alias yolo-tmppd-dwconv (Table 3's YOLO-DWConv, 9.87 M there)",
+    ),
+    ModelCard(
+        "yolo-tmppd-v2",
+        "yolo-tmppd-v2.yaml",
+        "pose",
+        "s",
+        "seed 001 Table 4 v2 (+DWConv +CBAM)",
+        10.27,
+        26.3,
+        RECIPE_SEED001,
+        paper_basis="built",
+        note="Woo et al. CBAM (r=16) adds 0.04 M where the paper's adds 0.41 M",
+    ),
+    ModelCard(
+        "yolo-tmppd-v3",
+        "yolo-tmppd-v3.yaml",
+        "pose",
+        "s",
+        "seed 001 Table 4 v3 (+DWConv +CARAFE)",
+        10.03,
+        26.2,
+        RECIPE_SEED001,
+        paper_basis="built",
+    ),
+    ModelCard(
+        "yolo-tmppd-ghostconv",
+        "yolo-tmppd-ghostconv.yaml",
+        "pose",
+        "s",
+        "seed 001 Table 3 YOLO-GhostConv",
+        10.65,
+        27.8,
+        RECIPE_SEED001,
+        paper_basis="built",
+        note="Ultralytics' GhostConv in place of the four strided backbone convs",
+    ),
+)
 
 _CARDS = [
     ModelCard(
@@ -122,7 +192,9 @@ _CARDS = [
         26.6,
         RECIPE_SEED001,
         note="Woo et al. CBAM (r=16) is lighter than the paper's +0.41 M CBAM",
+        paper_basis="built",
     ),
+    *_SEED001_VARIANTS,
     ModelCard(
         "yolov7-tiny-ctd",
         "yolov7-tiny-ctd.yaml",
