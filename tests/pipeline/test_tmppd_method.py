@@ -86,9 +86,9 @@ def test_registered_with_its_points_primary_and_the_model_yaml_names_it():
 
 
 def test_the_docstring_examples_hold():
-    from pickpoint.pipeline.methods import tmppd
+    from pickpoint.pipeline.methods import tmppd_matching
 
-    result = doctest.testmod(tmppd, verbose=False)
+    result = doctest.testmod(tmppd_matching, verbose=False)
     assert result.attempted >= 4 and result.failed == 0
 
 
