@@ -752,23 +752,59 @@ def add_covering_leaf(
     return leaf
 
 
-def generate_scene(params: SynthParams, rng: np.random.Generator) -> Scene:
-    """Draw one random greenhouse scene (nearest row, far row, background, lighting)."""
-    scene = Scene.empty(params)
+def plant_rows(scene: Scene, params: SynthParams, rng: np.random.Generator) -> tuple[float, float]:
+    """Draw the depths of the nearest and the far plant row and the background behind them
+    (recorded on ``scene``); returns ``(z_near, z_far)`` in metres."""
     z_near = rng.uniform(*params.row_distance_m)
     z_far = z_near + rng.uniform(*params.far_row_offset_m)
     scene.row_depths_m = [float(z_near), float(z_far)]
     scene.background_depth_m = float(z_far + rng.uniform(1.0, 3.0))
     scene.background_seed = int(rng.integers(0, 2**31 - 1))
-    for row, z_row in enumerate((z_near, z_far)):
-        half_w = z_row * params.width / 2 / scene.fx
-        half_h = z_row * params.height / 2 / scene.fy
-        spacing = rng.uniform(*params.stem_spacing_m)
-        x = -half_w - rng.uniform(0.0, spacing)
-        xs = []
-        while x < half_w + 0.1:
-            xs.append(x)
-            x += spacing * rng.uniform(0.8, 1.2)
+    return float(z_near), float(z_far)
+
+
+def stem_positions(
+    scene: Scene, params: SynthParams, rng: np.random.Generator, z_row: float
+) -> tuple[float, list[float]]:
+    """Stem x positions (metres) of a row at depth ``z_row`` covering the view, spaced by
+    ``params.stem_spacing_m``; returns ``(half view height at z_row, xs)``."""
+    half_w = z_row * params.width / 2 / scene.fx
+    half_h = z_row * params.height / 2 / scene.fy
+    spacing = rng.uniform(*params.stem_spacing_m)
+    x = -half_w - rng.uniform(0.0, spacing)
+    xs = []
+    while x < half_w + 0.1:
+        xs.append(x)
+        x += spacing * rng.uniform(0.8, 1.2)
+    return half_h, xs
+
+
+def sample_lighting(params: SynthParams, rng: np.random.Generator) -> Lighting:
+    """Sun direction and strength, ambient, white balance, exposure, motion blur and colour
+    noise of one frame, drawn from ``params``' ranges."""
+    az = rng.uniform(-np.pi, np.pi)
+    sun_dir = _unit(np.array([np.cos(az) * 0.6, -rng.uniform(0.4, 1.0), -rng.uniform(0.1, 0.9)]))
+    wb = 1.0 + rng.uniform(-params.white_balance, params.white_balance, 3)
+    blur = 0
+    if rng.random() < params.motion_blur_prob:
+        blur = int(rng.integers(params.motion_blur_px[0], params.motion_blur_px[1] + 1))
+    return Lighting(
+        sun_dir=sun_dir,
+        sun=float(rng.uniform(*params.sun)),
+        ambient=float(rng.uniform(*params.ambient)),
+        wb_gains=wb / wb.mean(),
+        exposure=float(rng.uniform(*params.exposure)),
+        blur_px=blur,
+        blur_angle_deg=float(rng.uniform(0, 180)),
+        color_noise=float(rng.uniform(*params.color_noise)),
+    )
+
+
+def generate_scene(params: SynthParams, rng: np.random.Generator) -> Scene:
+    """Draw one random greenhouse scene (nearest row, far row, background, lighting)."""
+    scene = Scene.empty(params)
+    for row, z_row in enumerate(plant_rows(scene, params, rng)):
+        half_h, xs = stem_positions(scene, params, rng, z_row)
         for si, xs_i in enumerate(xs):
             z_stem = z_row + rng.normal(0.0, 0.04)
             poly = add_stem(scene, rng, xs_i, z_stem, rng.uniform(*params.stem_radius_m), row)
@@ -795,20 +831,5 @@ def generate_scene(params: SynthParams, rng: np.random.Generator) -> Scene:
                 attach = stem_point(poly, rng.uniform(-half_h * 1.3, half_h * 1.3))
                 add_leaf(scene, rng, params, attach, row)
     # lighting and camera effects
-    az = rng.uniform(-np.pi, np.pi)
-    sun_dir = _unit(np.array([np.cos(az) * 0.6, -rng.uniform(0.4, 1.0), -rng.uniform(0.1, 0.9)]))
-    wb = 1.0 + rng.uniform(-params.white_balance, params.white_balance, 3)
-    blur = 0
-    if rng.random() < params.motion_blur_prob:
-        blur = int(rng.integers(params.motion_blur_px[0], params.motion_blur_px[1] + 1))
-    scene.lighting = Lighting(
-        sun_dir=sun_dir,
-        sun=float(rng.uniform(*params.sun)),
-        ambient=float(rng.uniform(*params.ambient)),
-        wb_gains=wb / wb.mean(),
-        exposure=float(rng.uniform(*params.exposure)),
-        blur_px=blur,
-        blur_angle_deg=float(rng.uniform(0, 180)),
-        color_noise=float(rng.uniform(*params.color_noise)),
-    )
+    scene.lighting = sample_lighting(params, rng)
     return scene

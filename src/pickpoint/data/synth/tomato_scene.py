@@ -37,7 +37,6 @@ from pickpoint.data.synth.scene import (
     Bunch,
     Capsule,
     FruitRecord,
-    Lighting,
     Material,
     Scene,
     Sphere,
@@ -49,8 +48,11 @@ from pickpoint.data.synth.scene import (
     add_leaf,
     add_stem,
     add_tube,
+    plant_rows,
     polyline_points,
+    sample_lighting,
     stem_point,
+    stem_positions,
 )
 
 __all__ = [
@@ -238,20 +240,8 @@ def generate_tomato_scene(params: SynthParams, rng: np.random.Generator) -> Scen
     tomato`` applies on top of :class:`SynthParams`.
     """
     scene = Scene.empty(params)
-    z_near = rng.uniform(*params.row_distance_m)
-    z_far = z_near + rng.uniform(*params.far_row_offset_m)
-    scene.row_depths_m = [float(z_near), float(z_far)]
-    scene.background_depth_m = float(z_far + rng.uniform(1.0, 3.0))
-    scene.background_seed = int(rng.integers(0, 2**31 - 1))
-    for row, z_row in enumerate((z_near, z_far)):
-        half_w = z_row * params.width / 2 / scene.fx
-        half_h = z_row * params.height / 2 / scene.fy
-        spacing = rng.uniform(*params.stem_spacing_m)
-        x = -half_w - rng.uniform(0.0, spacing)
-        xs = []
-        while x < half_w + 0.1:
-            xs.append(x)
-            x += spacing * rng.uniform(0.8, 1.2)
+    for row, z_row in enumerate(plant_rows(scene, params, rng)):
+        half_h, xs = stem_positions(scene, params, rng, z_row)
         for si, xs_i in enumerate(xs):
             z_stem = z_row + rng.normal(0.0, 0.04)
             poly = add_stem(scene, rng, xs_i, z_stem, rng.uniform(0.007, 0.011), row)
@@ -271,20 +261,5 @@ def generate_tomato_scene(params: SynthParams, rng: np.random.Generator) -> Scen
                 n_lv = (n_lv + 1) // 2
             for _ in range(n_lv):
                 add_leaf(scene, rng, params, stem_point(poly, rng.uniform(-half_h, half_h)), row)
-    az = rng.uniform(-np.pi, np.pi)
-    sun_dir = _unit(np.array([np.cos(az) * 0.6, -rng.uniform(0.4, 1.0), -rng.uniform(0.1, 0.9)]))
-    wb = 1.0 + rng.uniform(-params.white_balance, params.white_balance, 3)
-    blur = 0
-    if rng.random() < params.motion_blur_prob:
-        blur = int(rng.integers(params.motion_blur_px[0], params.motion_blur_px[1] + 1))
-    scene.lighting = Lighting(
-        sun_dir=sun_dir,
-        sun=float(rng.uniform(*params.sun)),
-        ambient=float(rng.uniform(*params.ambient)),
-        wb_gains=wb / wb.mean(),
-        exposure=float(rng.uniform(*params.exposure)),
-        blur_px=blur,
-        blur_angle_deg=float(rng.uniform(0, 180)),
-        color_noise=float(rng.uniform(*params.color_noise)),
-    )
+    scene.lighting = sample_lighting(params, rng)
     return scene

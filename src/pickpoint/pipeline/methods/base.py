@@ -39,6 +39,7 @@ __all__ = [
     "get_method",
     "method_for_model",
     "method_names",
+    "options_from_mapping",
     "register_method",
 ]
 
@@ -138,6 +139,22 @@ class MethodOutput:
             None if self.points_depth_m is None else self.points_depth_m[keep],
             None if self.actionable is None else self.actionable[keep],
         )
+
+
+def options_from_mapping(cls: type, data: Any, method: str) -> Any:
+    """An options dataclass ``cls`` of ``method`` from ``PerceptionConfig.method_options``
+    (``None`` = the defaults); unknown keys are refused with the known ones named."""
+    from dataclasses import fields
+
+    data = dict(data or {})
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(
+            f"unknown {method} method options {', '.join(unknown)}; known: "
+            f"{', '.join(sorted(known))}"
+        )
+    return cls(**data)
 
 
 class Method(ABC):

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import cv2
@@ -43,7 +43,13 @@ import numpy as np
 
 from pickpoint.errors import ConfigError
 from pickpoint.models.candidates import Candidates, raw_candidates
-from pickpoint.pipeline.methods.base import FrameInputs, Method, MethodOutput, register_method
+from pickpoint.pipeline.methods.base import (
+    FrameInputs,
+    Method,
+    MethodOutput,
+    options_from_mapping,
+    register_method,
+)
 from pickpoint.rgbd.fruit import FRUIT_METHODS, classness, fruit_geometry
 from pickpoint.rgbd.roi import merge_patches, roi_mask, roi_patches
 
@@ -140,15 +146,7 @@ class CTDOptions:
     @classmethod
     def from_mapping(cls, data: dict[str, Any] | None) -> CTDOptions:
         """From ``PerceptionConfig.method_options``; unknown keys name the known ones."""
-        data = dict(data or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(
-                f"unknown ctd method options {', '.join(unknown)}; known: "
-                f"{', '.join(sorted(known))}"
-            )
-        return cls(**data)
+        return options_from_mapping(cls, data, "ctd")
 
 
 @dataclass

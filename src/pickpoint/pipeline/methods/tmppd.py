@@ -47,13 +47,19 @@ confidence of the matched combined / stem box, NaN none) and ``x_effector_ready`
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
 from pickpoint.errors import ConfigError
-from pickpoint.pipeline.methods.base import FrameInputs, Method, MethodOutput, register_method
+from pickpoint.pipeline.methods.base import (
+    FrameInputs,
+    Method,
+    MethodOutput,
+    options_from_mapping,
+    register_method,
+)
 from pickpoint.pipeline.methods.grasp_points import DEFAULT_INSET, clip_to_box, grasp_points_batch
 from pickpoint.pipeline.methods.tmppd_matching import (
     containment,
@@ -147,15 +153,7 @@ class TMPPDOptions:
     @classmethod
     def from_mapping(cls, data: dict[str, Any] | None) -> TMPPDOptions:
         """From ``PerceptionConfig.method_options``; unknown keys name the known ones."""
-        data = dict(data or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(
-                f"unknown tmppd method options {', '.join(unknown)}; known: "
-                f"{', '.join(sorted(known))}"
-            )
-        return cls(**data)
+        return options_from_mapping(cls, data, "tmppd")
 
 
 @register_method
