@@ -214,7 +214,7 @@ def test_a_method_without_shipped_weights_names_the_shipped_ones():
     from pickpoint.pipeline.weights import default_weights
 
     with pytest.raises(FileFormatError, match=r"method 'scm' ships no trained model \(shipped: "
-                       r"\['ctd', 'starbl'\]\)"):  # fmt: skip
+                       r"\['ctd', 'starbl', 'tmppd'\]\)"):  # fmt: skip
         default_weights("scm")
 
 
