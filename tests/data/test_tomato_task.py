@@ -283,3 +283,51 @@ def test_x7_augmentation_keeps_the_ripeness_classes(tmp_path: Path):
     orig = classes[[f.stem for f in files].index("synth_s2_000000")]
     for c in classes:  # no relabelling by keypoint visibility (seed 000's rule) for seed 001
         assert set(c) <= set(orig)
+
+
+def _labelme_doc(shapes: list[dict]) -> dict:
+    return {"shapes": shapes, "imageWidth": 640, "imageHeight": 480, "imagePath": "t.png"}
+
+
+def _rect(label: str, box: list[float], gid) -> dict:
+    return {"label": label, "points": [box[:2], box[2:]], "group_id": gid,
+            "shape_type": "rectangle"}  # fmt: skip
+
+
+def _pt(label: str, xy: list[float], gid=None) -> dict:
+    return {"label": label, "points": [xy], "group_id": gid, "shape_type": "point"}
+
+
+NAMES4 = ("tomato_stem", "stem", "tomato", "immature")
+LM_KPTS = ("p1", "p2", "p3", "p4")
+
+
+def test_labelme_points_without_group_go_to_the_smallest_box_that_holds_them():
+    from pickpoint.data.formats.labelme import from_labelme
+
+    doc = _labelme_doc([
+        _rect("tomato_stem", [100, 40, 200, 200], 0), _rect("tomato", [100, 80, 200, 200], 1),
+        _pt("p1", [150, 60]),  # only in the combined box
+        _pt("p2_NO", [150, 85]), _pt("p3", [150, 140]),  # in both: the tomato box is smaller
+    ])  # fmt: skip
+    ann = from_labelme(doc, NAMES4, LM_KPTS, "t.json")
+    comb, tom = ann.objects
+    assert comb.keypoints.tolist() == [[150, 60, 2], [0, 0, 0], [0, 0, 0], [0, 0, 0]]
+    assert tom.keypoints.tolist() == [[0, 0, 0], [150, 85, 1], [150, 140, 2], [0, 0, 0]]
+
+
+def test_labelme_with_more_than_four_points_in_a_group_is_refused():
+    from pickpoint.data.formats.labelme import from_labelme
+    from pickpoint.errors import FileFormatError
+
+    shapes = [_rect("tomato_stem", [100, 40, 200, 200], 0)]
+    shapes += [_pt(k, [150, 50 + 10 * i], 0) for i, k in enumerate(LM_KPTS)]
+    with pytest.raises(FileFormatError, match=r"t.json: shapes\[5\]: keypoint 'p2' given twice "
+                       r"for the object of group 0"):  # fmt: skip
+        from_labelme(_labelme_doc([*shapes, _pt("p2", [160, 90], 0)]), NAMES4, LM_KPTS, "t.json")
+    with pytest.raises(FileFormatError, match=r"shapes\[5\]: point label 'p5' is not a keypoint "
+                       r"name or <name>_NO \(keypoints \['p1', 'p2', 'p3', 'p4'\]\)"):  # fmt: skip
+        from_labelme(_labelme_doc([*shapes, _pt("p5", [160, 90], 0)]), NAMES4, LM_KPTS, "t.json")
+    with pytest.raises(FileFormatError, match=r"shapes\[1\]: point \(10.0, 10.0\) has no "
+                       r"group_id and lies in no rectangle"):  # fmt: skip
+        from_labelme(_labelme_doc([shapes[0], _pt("p1", [10, 10])]), NAMES4, LM_KPTS, "t.json")
