@@ -123,7 +123,7 @@ def _write_card(args, rec, last) -> None:
         f"| {r['variant']} | {r['precision']:.3f} | {r['recall']:.3f} | {r['f1']:.3f} | "
         f"{_fmt(r['immature_count_error_mean'])} | {r['median_cut_error_px_640']:.1f} | "
         f"{r['median_cut_error_mm']:.1f} | {r['pck10_px_640']:.2f} | {r['within_40px_640']:.2f} | "
-        f"{r['cut_found']} / {r['cut_labelled']} | {r['grasp_inside_mask']:.3f} | {r['ms_per_frame']:.0f} |"
+        f"{r['cut_found']} / {r['cut_labelled']} | {r['grasp_inside_mask']:.3f} | {r['grasp_inside_fruit']:.3f} | {r['ms_per_frame']:.0f} |"
         for r in rec["rows"])  # fmt: skip
     hist = d["cut_error_histogram_640"]
     hist_head = " | ".join(hist)
@@ -172,10 +172,11 @@ fruit. **Default settings: {verdict}** (precision {d["precision"]:.3f}, recall {
 over {d["pickable_targets"]} pickable tomatoes; immature {d["immature_counted"]} counted vs
 {d["immature_true"]} true, mean per-frame error {_fmt(d["immature_count_error_mean"])}; cut point
 median {d["median_cut_error_px_640"]:.1f} px / {d["median_cut_error_mm"]:.1f} mm over {d["cut_found"]} of
-{d["cut_labelled"]} visible pedicels; {d["grasp_inside_mask"]:.1%} of {d["grasp_points"]} grasp points inside the fruit).
+{d["cut_labelled"]} visible pedicels; {d["grasp_inside_mask"]:.1%} of {d["grasp_points"]} grasp points inside the fruit's
+visible mask, {d["grasp_inside_fruit"]:.1%} on its whole silhouette, hidden parts included).
 
-| settings | precision | recall | F1 | immature count error | cut err median (px @640) | cut err median (mm) | PCK@10 px | within 40 px | cut found / visible | grasp in fruit | ms / frame |
-|---|---|---|---|---|---|---|---|---|---|---|---|
+| settings | precision | recall | F1 | immature count error | cut err median (px @640) | cut err median (mm) | PCK@10 px | within 40 px | cut found / visible | grasp in visible mask | grasp on fruit silhouette | ms / frame |
+|---|---|---|---|---|---|---|---|---|---|---|---|---|
 {table}
 
 Cut-point error histogram of the default settings (seed 001 Fig. 12 bins, px at 640; "-" =
@@ -189,7 +190,10 @@ How it is scored (`pickpoint.eval.tomato_scoring`): a `tomato` target matches a 
 pickable tomato one-to-one at IoU ≥ 0.5; the cut point is scored for matched tomatoes whose
 pedicel point is visible in the ground truth; the immature count is the frame's
 `counts["immature"]` (targets inside the working distance) against the labelled immature
-tomatoes; a grasp point is inside when its pixel shows that tomato (fruit or calyx).
+tomatoes; a grasp point is inside the visible mask when its pixel shows that tomato (fruit or
+calyx), and on the silhouette when its viewing ray meets the fruit's sphere (a point on a leaf in
+front of the fruit is on the silhouette but not in the visible mask). The bar is judged on the
+visible mask, the stricter reading.
 
 ## Limits
 

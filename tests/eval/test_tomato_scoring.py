@@ -51,6 +51,7 @@ def test_a_matched_tomato_with_known_errors():
     assert s["median_cut_error_mm"] == pytest.approx(2.0, abs=1e-6)
     assert s["pck10_px_640"] == 1.0 and s["cut_found"] == 1
     assert s["grasp_points"] == 3 and s["grasp_inside_mask"] == pytest.approx(2 / 3, abs=1e-4)
+    assert s["grasp_inside_fruit"] == pytest.approx(2 / 3, abs=1e-4)
     # no immature fruit in the scene: nothing to average
     assert s["immature_count_error_mean"] is None
 
@@ -86,3 +87,23 @@ def test_result_and_frame_counts_must_agree():
 
     with pytest.raises(ShapeError, match="1 results for 0 ground-truth frames"):
         score_tomato_results([object()], [])
+
+
+def test_a_grasp_point_behind_a_leaf_is_on_the_fruit_but_not_in_its_visible_mask():
+    from pickpoint.data.synth.scene import LEAF, Leaflet, Material
+    from pickpoint.data.tomato_task import tomato_targets
+    from tests.data.test_tomato_task import _params
+
+    scene = _one_tomato_scene()
+    il = scene.add_instance(LEAF, Material((0.06, 0.17, 0.03)))  # a blade over the fruit's left
+    scene.leaflets.append(Leaflet(il, np.array([-0.04, 0.0, 0.45]), np.array([1.0, 0, 0]),
+                                  np.array([0, 1.0, 0]), 0.03, 0.01))  # fmt: skip
+    frame = _frame(scene)
+    (t,) = tomato_targets(frame, _params())
+    # (300, 240): the ray at x = (299.5 - 319.5) / 614.4 = -0.033 at 1 m -> -0.015 m at the
+    # leaf's 0.45 m (the blade spans x -0.04..-0.01): hidden; it meets the sphere (r 3 cm)
+    grasp = [[300.0, 240.0], [340.0, 240.0], [320.0, 300.0]]  # (320, 300): 60 px below, off
+    res = _result([2], [list(t.tomato_box)], [[NAN, NAN]], [[NAN] * 3], [grasp])
+    s = score_tomato_results([res], [frame]).to_dict()
+    assert s["grasp_inside_mask"] == pytest.approx(1 / 3, abs=1e-4)
+    assert s["grasp_inside_fruit"] == pytest.approx(2 / 3, abs=1e-4)

@@ -14,7 +14,10 @@ The bars of the shipped seed 001 model (docs/model-card-tmppd.md) are stated per
   bar's reference) and its 3D error (``points_xyz_camera`` against the true 3D pedicel point),
   in millimetres; a matched tomato without a cut point counts as missed (``cut_found``);
 * **grasp points**: the share of ``grasp_1..3`` of matched tomatoes whose pixel shows that
-  tomato (its fruit or calyx) in the instance buffer, i.e. lies inside its mask.
+  tomato (its fruit or calyx) in the instance buffer, i.e. lies inside its *visible* mask
+  (``grasp_inside_mask``; a point on a leaf in front of the fruit is outside), and the share
+  whose viewing ray meets the fruit's sphere, i.e. lies inside its whole silhouette, hidden
+  parts included (``grasp_inside_fruit``: the geometry of Fig. 13 without the occluders).
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ class TomatoScore:
     cut_err_mm: list[float] = field(default_factory=list)
     grasp_total: int = 0
     grasp_inside: int = 0
+    grasp_on_fruit: int = 0
     immature_rel_err: list[float] = field(default_factory=list)
     immature_true: int = 0
     immature_pred: int = 0
@@ -89,7 +93,16 @@ class TomatoScore:
             "within_40px_640": round(self.share_within(40), 4),
             "grasp_points": self.grasp_total,
             "grasp_inside_mask": round(self.grasp_inside / max(self.grasp_total, 1), 4),
+            "grasp_inside_fruit": round(self.grasp_on_fruit / max(self.grasp_total, 1), 4),
         }
+
+
+def _ray_meets_sphere(scene, xy: np.ndarray, record) -> bool:
+    """Whether the viewing ray through corner-origin pixel ``xy`` meets the fruit's sphere."""
+    d = np.array([(xy[0] - 0.5 - scene.cx) / scene.fx, (xy[1] - 0.5 - scene.cy) / scene.fy, 1.0])
+    d /= np.linalg.norm(d)
+    c = np.asarray(record.center, np.float64)
+    return bool(np.linalg.norm(c - (c @ d) * d) <= record.radius)
 
 
 def score_tomato_results(results: Sequence, frames: Sequence, params=None, iou: float = 0.5,
@@ -155,4 +168,5 @@ def score_tomato_results(results: Sequence, frames: Sequence, params=None, iou: 
                 u, v = int(np.floor(xy[0])), int(np.floor(xy[1]))
                 if 0 <= u < w and 0 <= v < h and int(frame.instances[v, u]) in own:
                     score.grasp_inside += 1
+                score.grasp_on_fruit += _ray_meets_sphere(frame.scene, xy, t.record)
     return score
