@@ -136,6 +136,11 @@ def test_fig12_histogram_undetected_bin_share_within_40px_and_640_scaling():
     # the same image A at 320 px long side: x 2 instead of x 4
     e2 = picking_point_errors(preds[:1], gts[:1], [320], conf=0.25)
     assert sorted(e2.error_px.tolist()) == pytest.approx([6, 20])
+    # any keypoint confidence: B's point marked invisible (exact, 0 px) counts too; the
+    # low-confidence box of A stays unmatched at conf 0.25
+    e3 = picking_point_errors(preds, gts, sides, conf=0.25, need_visible=False)
+    assert sorted(e3.error_px.tolist()) == pytest.approx([0, 12, 39, 40, 150])
+    assert e3.undetected == 1 and e3.within(40) == pytest.approx(3 / 6)
 
 
 def test_ground_truth_as_predictions_scores_perfectly(tmp_path):

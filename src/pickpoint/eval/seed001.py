@@ -186,13 +186,16 @@ def picking_point_errors(
     keypoint: int = 0,
     iou: float = 0.5,
     ref_px: float = REF_PX,
+    need_visible: bool = True,
 ) -> PickingPointErrors:
     """Errors of keypoint ``keypoint`` (p1) of the labelled ``point_class`` targets.
 
     Per image, predictions of ``point_class`` with confidence >= ``conf`` are matched one to one
     to its ground truth (IoU >= ``iou``, :func:`pickpoint.eval.matching.match_instances`); an
     error is scaled by ``ref_px / long_sides[i]``. A labelled point is undetected when its box is
-    unmatched or the matched prediction marks the point invisible (``Instances.visible``).
+    unmatched or the matched prediction marks the point invisible (``Instances.visible``);
+    with ``need_visible=False`` every matched prediction's point counts, whatever its keypoint
+    confidence (an under-trained visibility head then does not hide the position error).
     """
     if not len(preds) == len(gts) == len(long_sides):
         raise ShapeError(f"{len(preds)} predictions, {len(gts)} ground truths and "
@@ -207,7 +210,7 @@ def picking_point_errors(
         m = match_instances(p, g, iou)
         found = np.zeros(len(g), bool)
         for i, j in zip(m.pred, m.gt, strict=True):
-            if labelled[j] and p.keypoint_visible[i, keypoint]:
+            if labelled[j] and (p.keypoint_visible[i, keypoint] or not need_visible):
                 found[j] = True
                 d = np.linalg.norm(p.keypoints[i, keypoint] - g.keypoints[j, keypoint])
                 errors.append(d * ref_px / float(side))
@@ -233,6 +236,7 @@ def tmppd_metrics(
     ap = average_precision(preds, gts, "keypoints", class_ids=list(KPT_CLASSES),
                            sigmas=coco_sigmas(sigmas))  # fmt: skip
     pts = picking_point_errors(preds, gts, long_sides, conf)
+    pts_any = picking_point_errors(preds, gts, long_sides, conf, need_visible=False)
     pick = prf.get(PICKABLE, {"p": 0.0, "r": 0.0, "f1": 0.0, "n_gt": 0})
     with_gt = [v for v in prf.values() if v["n_gt"]]
     rec: dict[str, Any] = {
@@ -251,6 +255,8 @@ def tmppd_metrics(
         "p1_labelled": pts.labelled,
         "p1_undetected": pts.undetected,
         "p1_histogram": pts.histogram().tolist(),
+        "p1_median_px_any": pts_any.median_px,
+        "p1_within_40_any": pts_any.within(40),
     }
     for c, v in prf.items():
         name = CLASS_NAMES[c] if c < len(CLASS_NAMES) else str(c)

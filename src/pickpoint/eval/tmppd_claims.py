@@ -28,7 +28,7 @@ Z = 2.0
 #: metric -> record key counting its cases (binomial noise); metrics absent here are not shares.
 COUNT_KEYS = {"map_kp50": "n_kp_predictions", "coco_kp_ap50": "n_gt_kp", "p": "n_gt_pickable",
               "r": "n_gt_pickable", "f1": "n_gt_pickable", "f1_all": "n_gt_all",
-              "p1_within_40": "p1_labelled"}  # fmt: skip
+              "p1_within_40": "p1_labelled", "p1_within_40_any": "p1_labelled"}  # fmt: skip
 DETERMINISTIC = {"params_m": "M", "gflops": "GFLOPs", "weights_mb": "MB"}
 
 
@@ -78,6 +78,8 @@ CLAIMS: dict[str, tuple[Claim, ...]] = {
               "v8-pose", -1, -1.9),
         Claim("TMPPD is 12.7 % faster than YOLOv8s-pose", "fps_cpu", "tmppd", "v8-pose", 1, 12.7),
         Claim("More p1 within 40 px than YOLOv8 (Fig. 12: > 80 % vs 64 %)", "p1_within_40",
+              "tmppd", "v8-pose", 1, 16.0),
+        Claim("More p1 within 40 px than YOLOv8, any keypoint confidence", "p1_within_40_any",
               "tmppd", "v8-pose", 1, 16.0),
     ),
 }  # fmt: skip

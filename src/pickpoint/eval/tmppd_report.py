@@ -32,6 +32,8 @@ COLUMNS = (
     ("COCO kp AP50 (%)", "coco_kp_ap50", 100, 1, None),
     ("p1 median (px @640)", "p1_median_px", 1, 1, None),
     ("p1 < 40 px (%)", "p1_within_40", 100, 1, None),
+    ("p1 median, any conf (px @640)", "p1_median_px_any", 1, 1, None),
+    ("p1 < 40 px, any conf (%)", "p1_within_40_any", 100, 1, None),
     ("FPS (CPU)", "fps_cpu", 1, 1, "fps"),
 )
 
