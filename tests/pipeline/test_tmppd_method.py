@@ -368,3 +368,20 @@ def test_yield_counts_only_the_fruit_inside_the_working_distance(tmppd_model, ri
     depth[:, :] = 1500  # nothing in reach: nothing counted
     res = p.postprocess(scene(*SCENE), depth, rig, 640, 480, "f")
     assert res.counts == {"immature": 0, "pickable": 0} and len(res) == 0
+
+
+def test_a_trained_models_operating_point_is_the_default_and_the_config_wins(tmppd_model, rig):
+    yaml = tmppd_model.model.yaml
+    yaml["method_options"] = {"min_conf": 0.2}
+    try:
+        p = HarvestPerception(tmppd_model, rig)
+        assert p.method.options.min_conf == 0.2
+        cfg = PerceptionConfig(method_options={"min_conf": 0.3, "inset": 0.5})
+        p = HarvestPerception(tmppd_model, rig, config=cfg)
+        assert (p.method.options.min_conf, p.method.options.inset) == (0.3, 0.5)
+        yaml["method_options"] = {"min_conf": 7}
+        with pytest.raises(ConfigError, match=r"method_options of the model: tmppd method "
+                           r"option min_conf: expected \(0.0, 1.0\], got 7"):  # fmt: skip
+            HarvestPerception(tmppd_model, rig)
+    finally:
+        yaml.pop("method_options")

@@ -206,6 +206,20 @@ class Method(ABC):
                 f"{model_name} is a {task!r} model"
             )
 
+    def carried_options(self, model: Any, model_name: str, options_cls: type) -> Any | None:
+        """The method's options with a trained model's operating point: the YAML's
+        ``method_options`` (written by the operating-point scripts) as defaults under
+        ``PerceptionConfig.method_options``; ``None`` when the model carries none."""
+        yaml = getattr(getattr(model, "model", model), "yaml", None)
+        carried = yaml.get("method_options") if isinstance(yaml, dict) else None
+        if not (isinstance(carried, dict) and carried):
+            return None
+        given = getattr(self.config, "method_options", None) or {}
+        try:
+            return options_from_mapping(options_cls, {**carried, **given}, self.name)
+        except ConfigError as exc:
+            raise ConfigError(f"{model_name}: method_options of the model: {exc}") from None
+
     def predict(self, model: Any, x: np.ndarray, imgsz: int) -> Any:
         """Run the network on the encoded input (one Ultralytics ``Results``). Methods that run
         the detector differently (e.g. on ROI patches) override this."""

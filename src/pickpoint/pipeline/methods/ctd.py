@@ -212,14 +212,7 @@ class CTD(Method):
         ``method_options`` (written by ``scripts/ctd_operating_point.py``) are the defaults,
         ``PerceptionConfig.method_options`` override them."""
         super().check_model(model, model_name)
-        yaml = getattr(getattr(model, "model", model), "yaml", None)
-        carried = yaml.get("method_options") if isinstance(yaml, dict) else None
-        if isinstance(carried, dict) and carried:
-            given = getattr(self.config, "method_options", None) or {}
-            try:
-                self.options = CTDOptions.from_mapping({**carried, **given})
-            except ConfigError as exc:
-                raise ConfigError(f"{model_name}: method_options of the model: {exc}") from None
+        self.options = self.carried_options(model, model_name, CTDOptions) or self.options
 
     @functools.cached_property
     def pickable_ids(self) -> tuple[int, ...]:

@@ -203,6 +203,8 @@ class TMPPD(Method):
                 f"calyx, centre, bottom); {model_name} has kpt_shape {list(kpt)}"
             )
         _ = self.class_ids  # refuse wrong class names before the first frame
+        # a trained model's operating point (min_conf) under the config's options
+        self.options = self.carried_options(model, model_name, TMPPDOptions) or self.options
 
     def predict(self, model: Any, x: np.ndarray, imgsz: int, frame: FrameInputs | None = None):
         """The network as every pose method runs it, at the model's own operating point
