@@ -50,6 +50,9 @@ def main() -> None:
     from pickpoint.eval.efficiency import complexity, machine_description
     from pickpoint.eval.tomato_scoring import score_tomato_results
     from pickpoint.pipeline import HarvestPerception, PerceptionConfig
+    from pickpoint.pipeline.methods.tmppd import WORKING_DISTANCE_MM
+
+    near, far = WORKING_DISTANCE_MM  # seed 001 §2.1, the range the generator labels
 
     weights = Path(args.weights)
     params = SynthParams().replace(**TOMATO_PARAMS)
@@ -59,8 +62,10 @@ def main() -> None:
     rows = []
     for name, opts in VARIANTS:
         perceive = HarvestPerception(
-            str(weights), config=PerceptionConfig(method="tmppd", method_options=opts or None)
-        )
+            str(weights),
+            config=PerceptionConfig(method="tmppd", near_mm=near, far_mm=far,
+                                    method_options=opts or None),
+        )  # fmt: skip
         perceive(frames[0])  # warm-up
         t0 = time.perf_counter()
         results = [perceive(f) for f in frames]

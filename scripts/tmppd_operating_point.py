@@ -37,6 +37,9 @@ def main() -> None:
     from pickpoint.eval.tomato_scoring import score_tomato_results
     from pickpoint.models.checkpoints import load_checkpoint_dict
     from pickpoint.pipeline import HarvestPerception, PerceptionConfig
+    from pickpoint.pipeline.methods.tmppd import WORKING_DISTANCE_MM
+
+    near, far = WORKING_DISTANCE_MM  # seed 001 §2.1, the range the generator labels
 
     params = SynthParams().replace(**TOMATO_PARAMS)
     gen = SceneGenerator(params, args.calib_seed, generate_tomato_scene)
@@ -44,7 +47,9 @@ def main() -> None:
     frames = [s.rgbd_frame() for s in synth]
     grid = []
     for mc in MIN_CONF:
-        cfg = PerceptionConfig(method="tmppd", method_options={"min_conf": mc})
+        cfg = PerceptionConfig(
+            method="tmppd", near_mm=near, far_mm=far, method_options={"min_conf": mc}
+        )
         perceive = HarvestPerception(args.weights, config=cfg)
         results = [perceive(f) for f in frames]
         d = score_tomato_results(results, synth, params).to_dict()

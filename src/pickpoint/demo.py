@@ -165,7 +165,11 @@ def run_tomato_demo(
 
     params = SynthParams().replace(**TOMATO_PARAMS)
     gen = SceneGenerator(params, seed, generate_tomato_scene)
-    perceive = HarvestPerception(model, config=PerceptionConfig(method="tmppd"))
+    from pickpoint.pipeline.methods.tmppd import WORKING_DISTANCE_MM
+
+    near, far = WORKING_DISTANCE_MM  # seed 001 §2.1, the range the generator labels
+    cfg = PerceptionConfig(method="tmppd", near_mm=near, far_mm=far)
+    perceive = HarvestPerception(model, config=cfg)
     results, frames, lines = [], [], []
     for synth, res in _perceive_scenes(Path(out_dir), perceive, n_frames, seed, gen):
         results.append(res)

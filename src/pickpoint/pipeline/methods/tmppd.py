@@ -75,6 +75,7 @@ __all__ = [
     "RIPENESS_NAMES",
     "TMPPD",
     "TMPPDOptions",
+    "WORKING_DISTANCE_MM",
     "containment",
     "ripeness_duplicates",
     "match_tomatoes",
@@ -84,6 +85,9 @@ __all__ = [
 CLASS_NAMES = ("tomato_stem", "stem", "tomato", "immature")
 #: The named points of a target; keypoints p1..p4 first, then the Fig. 13 construction.
 POINT_NAMES = ("cut", "calyx", "centre", "bottom", "k5", "k6", "grasp_1", "grasp_2", "grasp_3")
+#: Seed 001 §2.1's camera distance, 200-1000 mm (mm): use it as ``PerceptionConfig(near_mm=...,
+#: far_mm=...)``; the pipeline's default working distance is seed 002's 300-1000 mm.
+WORKING_DISTANCE_MM = (200.0, 1000.0)
 #: ``ripeness`` values: 0 immature (green, turning), 1 pickable (firm, ripe), seed 001 §2.2.
 RIPENESS_NAMES = ("immature", "pickable")
 #: The four end-effector types of seed 001 §1 / Fig. 1b and the named points each acts on.
