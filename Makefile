@@ -69,11 +69,16 @@ tmppd-model: $(STAMP)
 	    --imgsz 320 --batch 8 --workers 2 --seed 0 --project $(CURDIR)/runs/train \
 	    --name tmppd-s0 --set cache=ram --set close_mosaic=8 --set plots=False --set nbs=8 \
 	    --set exist_ok=True
+	$(BIN)/pickpoint train --model runs/train/tmppd-s0/weights/best.pt \
+	    --data $(TMPPD_DS)/data.yaml --epochs 10 --imgsz 320 --batch 8 --workers 2 --seed 0 \
+	    --optimizer SGD --lr0 0.002 --project $(CURDIR)/runs/train --name tmppd-s0-ft \
+	    --set cache=ram --set close_mosaic=5 --set plots=False --set nbs=8 \
+	    --set warmup_epochs=0 --set weight_decay=0.005 --set iou=0.3 --set exist_ok=True
 	mkdir -p src/pickpoint/weights
-	$(BIN)/python scripts/tmppd_operating_point.py runs/train/tmppd-s0/weights/best.pt \
+	$(BIN)/python scripts/tmppd_operating_point.py runs/train/tmppd-s0-ft/weights/best.pt \
 	    --out src/pickpoint/weights/yolo-tmppd-synth.pt
 	$(BIN)/python scripts/tmppd_model_card.py src/pickpoint/weights/yolo-tmppd-synth.pt \
-	    --train-run runs/train/tmppd-s0
+	    --train-run runs/train/tmppd-s0-ft
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info src/*.egg-info

@@ -38,7 +38,7 @@ def main() -> None:
     ap.add_argument("weights")
     ap.add_argument("--heldout-seed", type=int, default=7)
     ap.add_argument("--frames", type=int, default=100)
-    ap.add_argument("--train-run", default="runs/train/tmppd-s0")
+    ap.add_argument("--train-run", default="runs/train/tmppd-s0-ft")
     ap.add_argument("--out", default=str(ROOT / "docs" / "model-card-tmppd.md"))
     ap.add_argument("--json", default=str(ROOT / "docs" / "results" / "tmppd-model.json"))
     ap.add_argument("--command-file", default=str(ROOT / "docs" / "tmppd-model-command.txt"))
@@ -139,7 +139,7 @@ def _write_card(args, rec, last) -> None:
                      f"box P {float(last.get('metrics/precision(B)', 'nan')):.3f}, R {float(last.get('metrics/recall(B)', 'nan')):.3f}, "
                      f"mAP50 {float(last.get('metrics/mAP50(B)', 'nan')):.3f}; pose mAP50 {float(last.get('metrics/mAP50(P)', 'nan')):.3f}, "
                      f"mAP50-95 {float(last.get('metrics/mAP50-95(P)', 'nan')):.3f}. "
-                     f"Training wall time: {float(last.get('time', 'nan')) / 60:.0f} min for {last.get('epoch', '?')} epochs on this CPU (other jobs shared it).")  # fmt: skip
+                     f"Training wall time of the last stage: {float(last.get('time', 'nan')) / 60:.0f} min for {last.get('epoch', '?')} epochs on this CPU (the first stage: 92 min for 30 epochs; other jobs shared the CPU).")  # fmt: skip
     text = f"""# Model card: `yolo-tmppd-synth` (seed 001, large tomatoes)
 
 YOLO-TMPPD (seed 001 §2.5: YOLOv8s-pose with DWConv down-sampling, CARAFE up-sampling and CBAM;
@@ -154,7 +154,8 @@ never seen a real greenhouse. Train on your own data for a robot (`docs/seed001.
   tomatoes, 1060 stem boxes).
 - Recipe: seed 001 §3.1.2 (SGD, lr0 0.01, weight decay 0.005, warm-up momentum 0.8, NMS IoU
   0.3, from scratch) at a CPU budget: 30 epochs instead of 300, 320 px instead of 640, batch 8
-  with `nbs=8` (one optimizer step per batch).
+  with `nbs=8` (one optimizer step per batch); then 10 more epochs from the best weights at
+  lr0 0.002 without warm-up (mosaic off for the last 5).
 - Operating point: the detection threshold with the best pickable-tomato F1 on 40 frames of
   generator seed 3 (`scripts/tmppd_operating_point.py`, grid in
   `results/tmppd-operating-point.json`), stored in the weights: min_conf {rec["operating_point"]["min_conf"]}.
