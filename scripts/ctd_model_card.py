@@ -14,11 +14,12 @@ default settings and for the alternatives of each step (input mode, Classness, N
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import statistics
 import time
 from pathlib import Path
+
+from _training_runs import last_epoch  # scripts/_training_runs.py
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -100,7 +101,7 @@ def main() -> None:
               "bars": BARS, "bars_met": met, "rows": rows,
               "params_m": cx.params_m, "gflops_640": cx.gflops, "machine": machine_description()}  # fmt: skip
     Path(args.json).write_text(json.dumps(record, indent=1))
-    _write_card(args, record, _last_epoch(Path(args.train_run)))
+    _write_card(args, record, last_epoch(Path(args.train_run)))
     print(f"wrote {args.out} and {args.json}")
 
 
@@ -131,15 +132,6 @@ def _exposure_agreement(results, synth) -> dict[str, float]:
             tn += not said and not true
     return {"exposed_precision": round(tp / max(tp + fp, 1), 3),
             "exposed_recall": round(tp / max(tp + fn, 1), 3)}  # fmt: skip
-
-
-def _last_epoch(run: Path) -> dict[str, str]:
-    path = run / "results.csv"
-    if not path.is_file():
-        return {}
-    with path.open() as fh:
-        rows = list(csv.DictReader(fh))
-    return {k.strip(): v.strip() for k, v in rows[-1].items()} if rows else {}
 
 
 def _write_card(args, rec, last) -> None:

@@ -44,12 +44,10 @@ def main() -> None:
     ap.add_argument("--json", default="docs/results/ctd-operating-point.json")
     args = ap.parse_args()
 
-    import torch
-
     from pickpoint.data.synth import SceneGenerator
     from pickpoint.eval.fruit_scoring import score_fruit_results
     from pickpoint.models.candidates import Candidates
-    from pickpoint.models.checkpoints import load_checkpoint_dict
+    from pickpoint.models.checkpoints import store_method_options
     from pickpoint.pipeline import HarvestPerception, PerceptionConfig
     from pickpoint.pipeline.methods import FrameInputs
     from pickpoint.pipeline.methods.ctd import score_and_suppress
@@ -84,13 +82,7 @@ def main() -> None:
     best = max(grid, key=lambda g: (g["f1"], g["recall"]))
     print(f"best on calibration seed {args.calib_seed} ({args.frames} frames): {best}")
     chosen = {"candidate_conf": best["candidate_conf"], "min_score": best["min_score"]}
-    ckpt = load_checkpoint_dict(args.weights)
-    for key in ("model", "ema"):
-        net = ckpt.get(key)
-        if net is not None and isinstance(getattr(net, "yaml", None), dict):
-            net.yaml["method_options"] = {**net.yaml.get("method_options", {}), **chosen}
-            net.yaml["method"] = "ctd"  # weights trained before the YAML named its method
-    torch.save(ckpt, args.out)
+    store_method_options(args.weights, args.out, "ctd", chosen)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     doc = {"weights": Path(args.out).name, "calibration_seed": args.calib_seed,
            "frames": args.frames, "chosen": chosen, "best": best, "grid": grid}  # fmt: skip

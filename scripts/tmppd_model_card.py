@@ -13,11 +13,12 @@ calibration seed 3 of the operating point - scored against the generator's exact
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import statistics
 import time
 from pathlib import Path
+
+from _training_runs import last_epoch  # scripts/_training_runs.py
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,10 +45,13 @@ def main() -> None:
     ap.add_argument("--command-file", default=str(ROOT / "docs" / "tmppd-model-command.txt"))
     args = ap.parse_args()
 
+    import numpy as np
+
     from pickpoint.data.synth import SceneGenerator, SynthParams
     from pickpoint.data.synth.tomato_scene import TOMATO_PARAMS, generate_tomato_scene
     from pickpoint.eval import weight_size_mb
     from pickpoint.eval.efficiency import complexity, machine_description
+    from pickpoint.eval.seed001 import HIST_LABELS, PickingPointErrors
     from pickpoint.eval.tomato_scoring import score_tomato_results
     from pickpoint.pipeline import HarvestPerception, PerceptionConfig
     from pickpoint.pipeline.methods.tmppd import WORKING_DISTANCE_MM
@@ -72,7 +76,9 @@ def main() -> None:
         wall = (time.perf_counter() - t0) / len(frames) * 1e3
         s = score_tomato_results(results, synth, params)
         d = s.to_dict()
-        hist = _histogram(s.cut_err_px, s.cut_labelled)
+        # seed 001 Fig. 12 bins (px at 640); '-': a visible pedicel without a predicted cut point
+        errors = PickingPointErrors(np.asarray(s.cut_err_px), s.cut_labelled - len(s.cut_err_px))
+        hist = dict(zip(HIST_LABELS, errors.histogram().tolist(), strict=True))
         rows.append({"variant": name, "options": opts, **d, "cut_error_histogram_640": hist,
                      "ms_per_frame": round(wall, 1),
                      "model_ms": round(statistics.median(r.timings_ms["model"] for r in results), 1)})  # fmt: skip
@@ -91,29 +97,8 @@ def main() -> None:
               "params_m": cx.params_m, "gflops_640": cx.gflops, "machine": machine_description()}  # fmt: skip
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(record, indent=1))
-    _write_card(args, record, _last_epoch(Path(args.train_run)))
+    _write_card(args, record, last_epoch(Path(args.train_run)))
     print(f"wrote {args.out} and {args.json}")
-
-
-def _histogram(errors: list[float], labelled: int) -> dict[str, int]:
-    """Seed 001 Fig. 12 bins of the cut-point error (px at 640): 0-10, ..., 90-100, >100, and
-    '-' for labelled visible pedicel points of matched tomatoes without a predicted cut point."""
-    bins = {f"{a}-{a + 10}": 0 for a in range(0, 100, 10)}
-    bins[">100"] = 0
-    for e in errors:
-        key = ">100" if e >= 100 else f"{int(e // 10) * 10}-{int(e // 10) * 10 + 10}"
-        bins[key] += 1
-    bins["-"] = labelled - len(errors)
-    return bins
-
-
-def _last_epoch(run: Path) -> dict[str, str]:
-    path = run / "results.csv"
-    if not path.is_file():
-        return {}
-    with path.open() as fh:
-        rows = list(csv.DictReader(fh))
-    return {k.strip(): v.strip() for k, v in rows[-1].items()} if rows else {}
 
 
 def _fmt(v, nd=3) -> str:

@@ -30,12 +30,10 @@ def main() -> None:
     ap.add_argument("--json", default="docs/results/tmppd-operating-point.json")
     args = ap.parse_args()
 
-    import torch
-
     from pickpoint.data.synth import SceneGenerator, SynthParams
     from pickpoint.data.synth.tomato_scene import TOMATO_PARAMS, generate_tomato_scene
     from pickpoint.eval.tomato_scoring import score_tomato_results
-    from pickpoint.models.checkpoints import load_checkpoint_dict
+    from pickpoint.models.checkpoints import store_method_options
     from pickpoint.pipeline import HarvestPerception, PerceptionConfig
     from pickpoint.pipeline.methods.tmppd import WORKING_DISTANCE_MM
 
@@ -61,14 +59,7 @@ def main() -> None:
     best = max(grid, key=lambda g: (g["f1"], -(g["immature_count_error_mean"] or 0.0)))
     print(f"best on calibration seed {args.calib_seed} ({args.frames} frames): {best}")
     chosen = {"min_conf": best["min_conf"]}
-    ckpt = load_checkpoint_dict(args.weights)
-    for key in ("model", "ema"):
-        net = ckpt.get(key)
-        if net is not None and isinstance(getattr(net, "yaml", None), dict):
-            net.yaml["method_options"] = {**net.yaml.get("method_options", {}), **chosen}
-            net.yaml["method"] = "tmppd"
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    torch.save(ckpt, args.out)
+    store_method_options(args.weights, args.out, "tmppd", chosen)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     doc = {"weights": Path(args.out).name, "calibration_seed": args.calib_seed,
            "frames": args.frames, "chosen": chosen, "best": best, "grid": grid}  # fmt: skip

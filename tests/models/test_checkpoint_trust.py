@@ -204,3 +204,18 @@ def test_garbage_checkpoints_give_one_line_errors(tmp_path, kind, capsys):
     code = main(["export", "--model", str(path)])
     err = capsys.readouterr().err
     assert code == 2 and str(path) in err and "Traceback" not in err
+
+
+def test_an_operating_point_is_stored_in_both_networks_and_read_back(tmp_path):
+    from pickpoint.models.checkpoints import store_method_options
+
+    src = default_weights("tmppd")  # carries {"min_conf": 0.15}
+    out = store_method_options(src, tmp_path / "sub" / "op.pt", "tmppd", {"inset": 0.8})
+    ckpt = load_checkpoint_dict(out)  # still loads restricted
+    nets = [ckpt[k] for k in ("model", "ema") if ckpt.get(k) is not None]
+    assert nets  # a final checkpoint keeps one of the two (Ultralytics strips the other)
+    for net in nets:
+        assert net.yaml["method"] == "tmppd"
+        assert net.yaml["method_options"] == {"min_conf": 0.15, "inset": 0.8}
+    with pytest.raises(CheckpointError):
+        store_method_options(tmp_path / "missing.pt", tmp_path / "x.pt", "tmppd", {})

@@ -37,10 +37,11 @@ from typing import Any
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from pickpoint.data.formats.common import ImageAnn, ObjectAnn
+from pickpoint.data.ground_truth import _r
 from pickpoint.data.synth import SynthFrame, SynthParams
+from pickpoint.data.synth.labels import _boxes_from_labels as _boxes
 from pickpoint.data.synth.labels import rle_encode_box
 from pickpoint.data.synth.tomato_scene import TomatoRecord
 
@@ -104,20 +105,6 @@ class TomatoTarget:
     @property
     def pickable(self) -> bool:
         return self.record.pickable
-
-
-def _boxes(lab: np.ndarray, n: int) -> list[Box | None]:
-    return [
-        None
-        if sl is None
-        else (
-            float(sl[1].start),
-            float(sl[0].start),
-            float(sl[1].stop),
-            float(sl[0].stop),
-        )  # fmt: skip
-        for sl in ndimage.find_objects(lab, max_label=n)
-    ]
 
 
 def _union(a: Box | None, b: Box | None) -> Box | None:
@@ -235,10 +222,6 @@ def tomato_annotation(
     targets = tomato_targets(frame, params)
     objs = [o for t in targets for o in target_objects(t, occluded_visibility)]
     return ImageAnn(f"{frame.frame_id}.png", w, h, objs)
-
-
-def _r(v: float, nd: int = 6) -> float:
-    return float(round(float(v), nd))
 
 
 def tomato_gt_entry(t: TomatoTarget, inst: np.ndarray) -> dict[str, Any]:

@@ -27,7 +27,7 @@ from pickpoint.errors import ShapeError
 from pickpoint.eval.coco import box_iou
 from pickpoint.eval.matching import DetectionCounts
 
-__all__ = ["FruitScore", "score_fruit_results"]
+__all__ = ["FruitScore", "finite_median", "score_fruit_results"]
 
 
 @dataclass
@@ -60,9 +60,7 @@ class FruitScore:
         return self.counts.accuracy
 
     def median(self, name: str) -> float:
-        v = np.asarray(getattr(self, name), np.float64)
-        v = v[np.isfinite(v)]
-        return float(np.median(v)) if v.size else float("nan")
+        return finite_median(getattr(self, name))
 
     def to_dict(self) -> dict[str, float]:
         return {
@@ -80,6 +78,13 @@ class FruitScore:
             "p90_centre_error_mm": _p90(self.centre_err_mm),
             "diameters_measured": int(np.isfinite(self.diameter_err_mm).sum()),
         }
+
+
+def finite_median(values) -> float:
+    """Median of the finite values (NaN marks "not measured"); NaN when there are none."""
+    v = np.asarray(values, np.float64)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if v.size else float("nan")
 
 
 def _p90(values: list[float]) -> float:

@@ -30,6 +30,7 @@ from scipy.optimize import linear_sum_assignment
 
 from pickpoint.errors import ShapeError
 from pickpoint.eval.coco import box_iou
+from pickpoint.eval.fruit_scoring import finite_median
 from pickpoint.eval.matching import DetectionCounts
 
 __all__ = ["GRASP_POINTS", "TomatoScore", "score_tomato_results"]
@@ -61,9 +62,7 @@ class TomatoScore:
         return DetectionCounts(self.tp, self.fp, self.fn)
 
     def median(self, name: str) -> float:
-        v = np.asarray(getattr(self, name), np.float64)
-        v = v[np.isfinite(v)]
-        return float(np.median(v)) if v.size else float("nan")
+        return finite_median(getattr(self, name))
 
     def share_within(self, px: float) -> float:
         """Share of labelled visible pedicel points of matched tomatoes found within ``px``

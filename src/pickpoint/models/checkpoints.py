@@ -47,6 +47,7 @@ __all__ = [
     "is_trusted",
     "load_checkpoint_dict",
     "make_restricted_loader",
+    "store_method_options",
     "trust_checkpoints",
     "unsafe_globals",
 ]
@@ -198,6 +199,25 @@ def load_checkpoint_dict(path: str | Path) -> dict[str, Any]:
     if not isinstance(ckpt, dict):
         raise CheckpointError(f"{path}: expected an Ultralytics checkpoint dict, got {type(ckpt)}")
     return ckpt
+
+
+def store_method_options(src: str | Path, dst: str | Path, method: str, options: dict) -> Path:
+    """Write checkpoint ``src`` to ``dst`` with ``options`` merged into the model YAML's
+    ``method_options`` and ``method`` set, in both the ``model`` and the ``ema`` network: a
+    trained model's operating point, which the method reads as its defaults
+    (``Method.carried_options``). ``src`` is read through the restricted loader."""
+    import torch
+
+    ckpt = load_checkpoint_dict(src)
+    for key in ("model", "ema"):
+        net = ckpt.get(key)
+        if net is not None and isinstance(getattr(net, "yaml", None), dict):
+            net.yaml["method_options"] = {**net.yaml.get("method_options", {}), **options}
+            net.yaml["method"] = method  # weights trained before the YAML named its method
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(ckpt, dst)
+    return dst
 
 
 def add_trust_argument(parser: Any) -> None:

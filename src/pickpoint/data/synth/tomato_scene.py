@@ -23,7 +23,7 @@ made from the instance buffer by :mod:`pickpoint.data.tomato_task`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -115,11 +115,6 @@ class TomatoRecord:
     @property
     def pickable(self) -> bool:
         return self.stage in PICKABLE_STAGES
-
-
-@dataclass
-class _Truss:
-    records: list[TomatoRecord] = field(default_factory=list)
 
 
 def _stage_of(score: float) -> str:
