@@ -38,6 +38,10 @@ def _synth(args: argparse.Namespace) -> int:
             from pickpoint.data.synth.tomato_scene import TOMATO_PARAMS
 
             base = {**TOMATO_PARAMS, **base}
+        if args.task == "lychee":  # seed 003's orchard defaults under the file's values
+            from pickpoint.data.synth.lychee_scene import LYCHEE_PARAMS
+
+            base = {**LYCHEE_PARAMS, **base}
         base = {**base, **size}
     params = SynthParams.from_dict(base, where=args.params or None)
     stats = write_dataset(
@@ -57,6 +61,15 @@ def _synth(args: argparse.Namespace) -> int:
         task=args.task,
     )
     d = stats.to_dict()
+    if args.task == "lychee":
+        print(
+            f"wrote {d['images']} images from {d['frames']} frames to {args.out} "
+            f"(train/val/test {d['per_split']['train']}/{d['per_split']['val']}/"
+            f"{d['per_split']['test']}); lychees: {d['fruits_labelled']} labelled in "
+            f"{d['clusters_labelled']} clusters ({d['cut_visible']} cut points visible); "
+            f"{stats.frames / max(stats.seconds, 1e-9):.1f} frames/s"
+        )
+        return 0
     if args.task == "tomato":
         print(
             f"wrote {d['images']} images from {d['frames']} frames to {args.out} "
@@ -163,13 +176,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default="8:1:1", help="train:val:test ratios (default 8:1:1)")
     p.add_argument(
         "--task",
-        choices=("bunch", "fruit", "tomato"),
+        choices=("bunch", "fruit", "tomato", "lychee"),
         default="bunch",
         help="what is labelled: bunch = pickable/non-pickable bunches with their picking point "
         "(seed 000, a pose dataset); fruit = one box per visible ripe fruit, with 3D centre, "
         "diameter and 'fully exposed' in the ground truth (seed 002, a detection dataset); "
         "tomato = large tomatoes, 4 classes (tomato+stem, stem, tomato, immature) and 4 "
-        "keypoints (pedicel, calyx, centre, bottom) (seed 001 §2.2, a pose dataset)",
+        "keypoints (pedicel, calyx, centre, bottom) (seed 001 §2.2, a pose dataset); "
+        "lychee = one box per visible lychee, plus branch masks (masks/, seg.yaml), clusters "
+        "and cut points in raw/ (seed 003, a detection + segmentation dataset)",
     )
     p.add_argument(
         "--augment",
@@ -193,7 +208,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="input encoding of the training images, as the model's input_encoding: "
         + "; ".join(f"{n} = {get_encoding(n).order_text}" for n in encoding_names())
-        + " (default: bgrd, seed 000; rgb for --task tomato, seed 001)",
+        + " (default: bgrd, seed 000; rgb for --task tomato and lychee, seeds 001 and 003)",
     )
     p.add_argument("--params", help="YAML file with SynthParams fields to override")
     p.add_argument("--coco", action="store_true", help="also write COCO keypoints JSON per split")

@@ -80,11 +80,12 @@ from pickpoint.files import INCOMPLETE_MARKER
 from pickpoint.progress import progress as progress_bar
 
 KPT_NAMES = ("p1",)  # the picking point (seed 000 Fig. 3)
-#: What ``--task`` can label: bunches with a picking point (seed 000), single fruits (seed 002)
-#: or large tomatoes with four classes and four keypoints (seed 001).
-TASKS = ("bunch", "fruit", "tomato")
+#: What ``--task`` can label: bunches with a picking point (seed 000), single fruits (seed 002),
+#: large tomatoes with four classes and four keypoints (seed 001), or lychee fruit boxes with
+#: clusters, cut points and branch masks (seed 003, :mod:`pickpoint.data.lychee_writer`).
+TASKS = ("bunch", "fruit", "tomato", "lychee")
 #: The input encoding each task writes when none is given: the seed's own input.
-TASK_ENCODINGS = {"bunch": "bgrd", "fruit": "bgrd", "tomato": "rgb"}
+TASK_ENCODINGS = {"bunch": "bgrd", "fruit": "bgrd", "tomato": "rgb", "lychee": "rgb"}
 
 
 @dataclass
@@ -180,6 +181,12 @@ def write_dataset(
 
     if task not in TASKS:
         raise ConfigError(f"synth: --task must be one of {', '.join(TASKS)}, got {task!r}")
+    if task == "lychee":  # seed 003: fruit boxes + branch masks (pickpoint.data.lychee_writer)
+        from pickpoint.data.lychee_writer import write_lychee_dataset
+
+        return write_lychee_dataset(out, n, seed, params, ratios, sheet, augment, progress,
+                                    sheet_frames, overwrite, encoding, coco, labelme,
+                                    occluded_visibility)  # type: ignore[return-value]  # fmt: skip
     encoding = TASK_ENCODINGS[task] if encoding is None else encoding
     try:
         enc = get_encoding(encoding)

@@ -1,12 +1,14 @@
 """``pickpoint experiment``: seed 000 Tables 1 and 2 (``ablation``, ``compare``), seed 001
-Tables 3-5 (``tmppd-convs``, ``tmppd-ablation``, ``tmppd-compare``) and seed 002 Tables 1 and 3
-(``nms``, ``ctd-compare``) on the user's data."""
+Tables 3-5 (``tmppd-convs``, ``tmppd-ablation``, ``tmppd-compare``), seed 002 Tables 1 and 3
+(``nms``, ``ctd-compare``) and seed 003 Tables 2-5 (``scm-conditions``, ``scm-seeds``,
+``scm-ablation``; ``scm-grouping`` and ``scm-framework`` for §3.2-3.5) on the user's data."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
+from pickpoint.eval.scm_runs import add_arguments as add_scm_arguments
 from pickpoint.eval.tmppd_runs import add_arguments as add_tmppd_arguments
 from pickpoint.models.checkpoints import add_trust_argument, with_trust
 
@@ -50,6 +52,18 @@ def _cmd(args: argparse.Namespace) -> int:
         from pickpoint.eval.tmppd_runs import run_tmppd_command
 
         return run_tmppd_command(args)  # its own defaults: seed 001 recipe, CPU budget
+    if args.kind == "scm-grouping":
+        from pickpoint.eval.seed003_grouping import run_grouping_command
+
+        return run_grouping_command(args)
+    if args.kind == "scm-framework":
+        from pickpoint.eval.seed003_framework import run_framework_command
+
+        return run_framework_command(args)
+    if args.kind.startswith("scm-"):
+        from pickpoint.eval.scm_runs import run_scm_command
+
+        return run_scm_command(args)  # its own defaults: SGD lr0 0.01, CPU budget
     for key, default in (("epochs", 100), ("imgsz", 640), ("batch", 16)):
         if getattr(args, key) is None:
             setattr(args, key, default)
@@ -133,14 +147,18 @@ def _cmd(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("experiment", help="train + evaluate the papers' tables")
     p.add_argument("kind", choices=["ablation", "compare", "nms", "ctd-compare", "tmppd-ablation",
-                                    "tmppd-compare", "tmppd-convs"],
+                                    "tmppd-compare", "tmppd-convs", "scm-ablation", "scm-seeds",
+                                    "scm-conditions", "scm-grouping", "scm-framework"],
                    help="ablation / compare: seed 000 Tables 1-2; nms: seed 002 Table 1 on one "
                    "trained model; ctd-compare: seed 002 Table 3; tmppd-convs / -ablation / "
-                   "-compare: seed 001 Tables 3-5 on tomato data")  # fmt: skip
+                   "-compare: seed 001 Tables 3-5 on tomato data; scm-conditions / -seeds / "
+                   "-ablation: seed 003 Tables 2-3 / 4 / 5 on lychee detection data; "
+                   "scm-grouping / -framework: seed 003 §3.2 / §3.5")  # fmt: skip
     p.add_argument("--data", required=True, help="Ultralytics data.yaml (ablation/compare: pose, "
                    "4-channel; nms: the seed 002 detection set with raw/ depth; ctd-compare: the "
                    "ctd-encoded set, with --data-rgb and --data-rgbd beside it; tmppd-*: the "
-                   "tomato set of pickpoint synth --task tomato)")  # fmt: skip
+                   "tomato set of pickpoint synth --task tomato; scm-*: a detection set with a "
+                   "test split, for scm-conditions with raw/<stem>.json lychee tags)")  # fmt: skip
     p.add_argument("--data-rgb", help="ctd-compare: the same frames in the rgb encoding")
     p.add_argument("--data-rgbd", help="ctd-compare: the same frames in the bgrd encoding")
     p.add_argument("--model", help="nms: the trained detector (.pt)")
@@ -148,12 +166,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--iou", type=float, default=0.5, help="nms / ctd-compare: the NMS "
                    "threshold T (default 0.5)")  # fmt: skip
     p.add_argument("--models", nargs="+", default=None, help="compare: model names")
-    p.add_argument("--epochs", type=int, help="default 100; tmppd-*: 20 (CPU budget)")
-    p.add_argument("--imgsz", type=int, help="default 640; tmppd-*: 320")
-    p.add_argument("--batch", type=int, help="default 16; tmppd-*: 8")
+    p.add_argument("--epochs", type=int, help="default 100; tmppd-*, scm-*: 20 (CPU budget)")
+    p.add_argument("--imgsz", type=int, help="default 640; tmppd-*, scm-*: 320")
+    p.add_argument("--batch", type=int, help="default 16; tmppd-*, scm-*: 8")
     p.add_argument("--workers", type=int, default=0)
     p.add_argument("--device", default="cpu")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds (default 0; "
+                   "scm-seeds: 0 42 100)")  # fmt: skip
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="other training args")
     p.add_argument("--l1", choices=("l1", "l1-px"), default="l1", help="form of seed 000's L1 "
                    "keypoint loss in the L rows: l1 = scale-normalised (default), l1-px = Eq. 3 "
@@ -162,9 +181,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--rows", nargs="+", help="train only these rows (e.g. to split the grid "
                    "over processes); the report then lists every finished row. tmppd-*: row "
                    "keys, e.g. v8 v1 v2 v3 v4 / v8 dwconv ghostconv / v8-pose 11-pose 26-pose "
-                   "tmppd v5-pose")  # fmt: skip
+                   "tmppd v5-pose; scm-*: yolo11s simam simam-cmunext yolo-scm")  # fmt: skip
     p.add_argument("--report-only", action="store_true", help="write tables and report from the "
                    "finished runs without training")  # fmt: skip
     add_tmppd_arguments(p)
+    add_scm_arguments(p)
     add_trust_argument(p)
     p.set_defaults(func=with_trust(_cmd))

@@ -217,6 +217,18 @@ _CARDS = [
         {**RECIPE_DEFAULT},
         note="placement of SimAM/CMUNeXt chosen by pickpoint (paper: ~23 GFLOPs)",
     ),
+    ModelCard(
+        "yolo-scm-simam",
+        "yolo-scm-simam.yaml",
+        "detect",
+        "s",
+        "seed 003 Table 5 row +SimAM",
+        None,
+        None,
+        {**RECIPE_DEFAULT},
+        note="YOLO11s + SimAM as placed in yolo-scm, CIoU; measured at 640 fused 9.413 M / 21.4 "
+        "GFLOPs (= YOLO11s: SimAM has no parameters); the paper gives none",
+    ),
 ]
 
 #: name -> card, in documentation order.

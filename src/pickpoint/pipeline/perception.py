@@ -315,8 +315,11 @@ class HarvestPerception:
         order = order_targets(
             (pick & good)[sel], xyz[sel, k], xyz_base[sel, k], xy[sel, k], cfg.ordering
         )
-        t2 = time.perf_counter()
         kept = out.select(keep)
+        custom = self.method.harvest_order(kept, (pick & good)[sel], xyz[sel, k])
+        if custom is not None:
+            order = np.asarray(custom, np.int64)
+        t2 = time.perf_counter()
         return HarvestResult(
             kept.class_id,
             kept.confidence,

@@ -6,7 +6,7 @@ and ``ctd`` (seed 002). See
 pickpoint.
 """
 
-from pickpoint.pipeline.methods import ctd, starbl, tmppd  # noqa: F401  (register themselves)
+from pickpoint.pipeline.methods import ctd, scm, starbl, tmppd  # noqa: F401  (register themselves)
 from pickpoint.pipeline.methods.base import (
     METHODS,
     FrameInputs,

@@ -234,6 +234,16 @@ class Method(ABC):
         Methods that count targets (seed 001's yield) recount the kept ones here."""
         return dict(kept.counts)
 
+    def harvest_order(
+        self, kept: MethodOutput, candidates: np.ndarray, xyz_camera: np.ndarray
+    ) -> np.ndarray | None:
+        """The method's own harvest order of the kept targets, or ``None`` (default) for
+        ``PerceptionConfig.ordering``. ``candidates`` (N,) bool: pickable, actionable targets
+        with a finite primary point; ``xyz_camera`` (N, 3) their primary points, metres.
+        Returns (N,) int64 ranks 0..k-1 over the candidates, -1 elsewhere (seed 003 orders
+        clusters by their fruit count, :mod:`pickpoint.pipeline.methods.scm`)."""
+        return None
+
     @abstractmethod
     def postprocess(self, pred: Any) -> MethodOutput:
         """Ultralytics ``Results`` -> :class:`MethodOutput` (pixels, before any depth)."""
