@@ -41,6 +41,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pickpoint.eval.commands",
     "pickpoint.eval.explain_commands",
     "pickpoint.models.commands",
+    "pickpoint.models.seg_commands",
     "pickpoint.data.commands",
 )
 

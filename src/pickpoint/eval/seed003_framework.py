@@ -44,7 +44,7 @@ from pickpoint.eval.instances import Instances
 from pickpoint.eval.matching import match_instances
 from pickpoint.eval.segmentation import clustering_ari, segmentation_iou
 
-__all__ = ["CUT_TOLERANCE_PX", "FRAMEWORK_ROWS", "LycheeFrame", "SCMScore", "load_lychee_frames",
+__all__ = ["CUT_TOLERANCE_PX", "FRAMEWORK_ROWS", "LycheeImage", "SCMScore", "load_lychee_images",
            "run_framework", "run_framework_command", "score_scm_frames"]  # fmt: skip
 
 #: The bar's tolerance on the cut point, pixels at the frame's resolution (640 x 480 here).
@@ -54,7 +54,7 @@ FRAMEWORK_ROWS = ("detector", "+ clustering", "+ segmentation")
 
 
 @dataclass
-class LycheeFrame:
+class LycheeImage:
     """One frame of a lychee dataset: ``color`` (H, W, 3) uint8 RGB, ``depth_mm`` (H, W)
     uint16, ``rig`` (:class:`pickpoint.rgbd.CameraRig`), ``truth`` (the ``lychee`` object of
     ``raw/<fid>.json``, docs/data.md) and ``branch_mask`` (H, W) uint8 (None without masks/)."""
@@ -76,8 +76,8 @@ def _dataset_root(data: str | Path) -> Path:
     return root
 
 
-def load_lychee_frames(data: str | Path, split: str = "test", limit: int | None = None
-                       ) -> list[LycheeFrame]:  # fmt: skip
+def load_lychee_images(data: str | Path, split: str = "test", limit: int | None = None
+                       ) -> list[LycheeImage]:  # fmt: skip
     """The frames of ``split`` (``images/<split>/*.png`` stems) with their raw colour, depth,
     rig, ground truth and branch mask. Errors name the missing file."""
     import cv2
@@ -104,7 +104,7 @@ def load_lychee_frames(data: str | Path, split: str = "test", limit: int | None 
             raise FileFormatError(f"{root / 'raw'}: colour or depth of {fid} missing or unreadable")
         mask_path = root / "masks" / split / f"{fid}.png"
         mask = cv2.imread(str(mask_path), cv2.IMREAD_UNCHANGED) if mask_path.is_file() else None
-        frames.append(LycheeFrame(fid, color[..., ::-1].copy(), depth, rig, truth, mask))
+        frames.append(LycheeImage(fid, color[..., ::-1].copy(), depth, rig, truth, mask))
     return frames
 
 
@@ -165,7 +165,7 @@ def _truth_fruits(truth: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         [f["id"] for f in fruits], np.int64)  # fmt: skip
 
 
-def score_frame(score: SCMScore, result: Any, frame: LycheeFrame, pred_mask: np.ndarray | None,
+def score_frame(score: SCMScore, result: Any, frame: LycheeImage, pred_mask: np.ndarray | None,
                 fruit_class: int = 0) -> None:  # fmt: skip
     """Add one frame's result (a ``scm`` :class:`~pickpoint.pipeline.HarvestResult`) to
     ``score``. ``pred_mask``: the segmenter's (H, W) class mask of the frame, or None."""
@@ -222,7 +222,7 @@ def score_frame(score: SCMScore, result: Any, frame: LycheeFrame, pred_mask: np.
         score.seg_pred.append(pred_mask)
 
 
-def score_scm_frames(perceive: Any, frames: list[LycheeFrame], segmenter: Any = None,
+def score_scm_frames(perceive: Any, frames: list[LycheeImage], segmenter: Any = None,
                      progress: bool = True) -> tuple[SCMScore, list[Any]]:  # fmt: skip
     """Run ``perceive`` (a ``scm`` HarvestPerception) on every frame and score it; the branch
     masks for mIoU come from ``segmenter.predict`` (None: segmentation not scored)."""
@@ -266,7 +266,7 @@ def run_framework(data: str | Path, model: str, branch_model: str | None, out: s
     from pickpoint.pipeline import HarvestPerception, PerceptionConfig
     from pickpoint.pipeline.methods.scm import WORKING_DISTANCE_MM
 
-    frames = load_lychee_frames(data, split, limit)
+    frames = load_lychee_images(data, split, limit)
     seg = load_segmenter(branch_model, num_classes=2, device=device) if branch_model else None
     near, far = WORKING_DISTANCE_MM
     cfg = PerceptionConfig(method="scm", near_mm=near, far_mm=far, device=device,

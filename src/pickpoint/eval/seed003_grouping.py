@@ -342,3 +342,15 @@ def write_grouping_report(out_dir: str | Path, study: dict[str, Any]) -> dict[st
     table = write_records_table(out, "Seed 003 §3.2: grouping lychee fruits into clusters",
                                 grouping_table(study), records)  # fmt: skip
     return {"table": table, "records": out / "records.json"}
+
+
+def run_grouping_command(args: Any) -> int:
+    """``pickpoint experiment scm-grouping --data D [--model DET.pt] [--split test]``: Table 6
+    and the bandwidth sweep on the labelled fruits (``--model`` given: on its detections)."""
+    data = Path(args.data)
+    data = data.parent if data.suffix in (".yaml", ".yml") else data
+    out = Path(args.out or "runs/experiment/scm-grouping")
+    source = "model" if getattr(args, "model", None) else "truth"
+    study = run_grouping_study(data, out, args.split, source, getattr(args, "model", None))
+    print((out / "table.md").read_text(encoding="utf-8"))
+    return 0 if study else 1
