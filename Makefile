@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench lint venv clean default-model ctd-model tmppd-model
+.PHONY: demo test bench lint venv clean default-model ctd-model tmppd-model scm-model
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -82,3 +82,28 @@ tmppd-model: $(STAMP)
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info src/*.egg-info
+
+# Retrain the shipped seed 003 pair exactly as docs/model-card-scm.md records: the YOLO-SCM
+# detector and the DeepLab v3+ branch segmenter (CPU: about 45 + 55 min; here they ran side by side).
+SCM_DS := datasets/lychee-s0
+scm-model: $(STAMP)
+	$(BIN)/pickpoint synth --task lychee --out $(SCM_DS) --n 400 --seed 0 --size 640x480 \
+	    --split 8:1:1 --overwrite --quiet
+	$(BIN)/pickpoint synth --task lychee --out datasets/lychee-s3 --n 40 --seed 3 \
+	    --size 640x480 --split 0:0:1 --overwrite --quiet
+	$(BIN)/pickpoint synth --task lychee --out datasets/lychee-s7 --n 100 --seed 7 \
+	    --size 640x480 --split 0:0:1 --overwrite --quiet
+	$(BIN)/pickpoint train --model yolo-scm --data $(SCM_DS)/data.yaml --epochs 20 --imgsz 320 \
+	    --batch 8 --workers 2 --seed 0 --project $(CURDIR)/runs/train --name scm-s0 \
+	    --set cache=ram --set close_mosaic=5 --set plots=False --set nbs=8 --set exist_ok=True
+	OMP_NUM_THREADS=1 $(BIN)/pickpoint train-seg --data $(SCM_DS)/seg.yaml --model resnet-focal \
+	    --epochs 12 --imgsz 640 --crop 320 --scale-min 0.75 --scale-max 1.25 --batch 8 --seed 0 \
+	    --project $(CURDIR)/runs/segment --name branch-s0 --exist-ok
+	mkdir -p src/pickpoint/weights
+	$(BIN)/python -c "from pickpoint.models.segmentation.checkpoint import strip_checkpoint; \
+	    strip_checkpoint('runs/segment/branch-s0/weights/best.pt', \
+	    'src/pickpoint/weights/scm-branch-synth.pt')"
+	$(BIN)/python scripts/scm_operating_point.py runs/train/scm-s0/weights/best.pt \
+	    --data datasets/lychee-s3 --out src/pickpoint/weights/yolo-scm-synth.pt
+	$(BIN)/python scripts/scm_model_card.py src/pickpoint/weights/yolo-scm-synth.pt \
+	    src/pickpoint/weights/scm-branch-synth.pt --data datasets/lychee-s7

@@ -15,6 +15,7 @@ from pickpoint.pipeline.methods.scm_picking import (
     cut_depth_m,
     harvest_priority,
     picking_point,
+    tracked_picking_point,
 )
 
 RECT = (8.0, 20.0, 33.0, 35.0)  # columns 8..32, top edge in row 20
@@ -133,3 +134,53 @@ def test_harvest_priority_more_fruits_then_nearer_then_higher():
     nan_depth = np.array([0.5, np.nan, 0.6, 0.4, 0.6])
     assert harvest_priority(counts, nan_depth, cut_y, cand).tolist() == [3, 2, 1, -1, 0]
     assert harvest_priority(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, bool)).size == 0
+
+
+# ---- the tracked scan (pickpoint's) --------------------------------------------------------
+
+
+def test_tracked_scan_finds_the_fork_where_the_paper_scan_is_misled_by_a_neighbour():
+    """The Y of :func:`y_mask` plus a neighbour's stalk at column 30 from the top down to row 12:
+    it lies in the rectangle's columns but never reaches its top edge (row 20). The paper's scan
+    keeps two runs (our stalk, the neighbour) above the merge, so the inner distance never
+    reaches 0 and it falls back to the highest pixel; the tracked scan follows only the arms
+    met at the top edge and cuts at their merge, pixel (20, 10) -> (20.5, 10.5)."""
+    m = y_mask()
+    m[0:13, 30] = True
+    assert picking_point(m, RECT).rule == "highest"
+    p = tracked_picking_point(m, RECT)
+    assert p.rule == "converged" and p.xy.tolist() == [20.5, 10.5] and p.row == 10
+    # the runs tracked per row: two arms from the top edge up to row 11, then one
+    assert p.gaps[:2].tolist() == [2, 2] and p.gaps[p.rows.tolist().index(10)] == 1
+
+
+def test_tracked_scan_moves_up_while_touching_sub_branches_are_wider_than_the_stalk():
+    """A 2-px stalk (columns 15-16, rows 0-10) whose two 2-px sub-branches leave it at a narrow
+    angle: in rows 11-12 they still touch (one run, 4 px), below they part. The single-run
+    stretch starts at row 12; its stalk is 2 px wide, so the cut moves up past the 4-px rows to
+    row 10, the fork: centre of columns 15-16 -> (16.0, 10.5)."""
+    m = np.zeros((30, 32), bool)
+    m[0:11, 15:17] = True
+    m[11:13, 14:18] = True
+    for r in range(13, 25):
+        k = (r - 11) // 2
+        m[r, 14 - k : 16 - k] = True
+        m[r, 16 + k : 18 + k] = True
+    p = tracked_picking_point(m, (2.0, 24.0, 30.0, 29.0))
+    assert p.rule == "converged" and p.xy.tolist() == [16.0, 10.5]
+
+
+def test_tracked_scan_stops_at_the_carrier_branch_and_seeds_over_a_gap():
+    """A stalk at column 20 (rows 6-19) with a one-row gap at the top edge's row 20 and its
+    foot at row 19; a 20-px wide carrier branch in rows 3-5 stops the climb. The seed window
+    (rows 17-20) finds the stalk although row 20 is empty; one stalk, no merge: the cut is its
+    lowest tracked row, 19 -> (20.5, 19.5). With no branch pixel: rule none."""
+    m = np.zeros((40, 40), bool)
+    m[6:20, 20] = True
+    m[3:6, 10:30] = True
+    p = tracked_picking_point(m, RECT)
+    assert p.rule == "converged" and p.xy.tolist() == [20.5, 19.5]
+    assert p.rows.min() == 6  # the carrier (rows 3-5, 20 px) is not climbed
+    assert tracked_picking_point(np.zeros((40, 40), bool), RECT).rule == "none"
+    with pytest.raises(ShapeError):
+        tracked_picking_point(np.zeros((4, 4, 2), bool), RECT)

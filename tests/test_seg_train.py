@@ -267,6 +267,23 @@ def test_save_load_round_trip_gives_identical_predictions(trained, tmp_path):
         assert torch.equal(value, state[key])
 
 
+def test_stripped_checkpoint_is_float16_without_optimizer_and_predicts_the_same(trained,
+                                                                               tmp_path):  # fmt: skip
+    from pickpoint.models.segmentation.checkpoint import strip_checkpoint
+
+    last = trained.best.parent / "last.pt"
+    small = strip_checkpoint(last, tmp_path / "ship.pt")
+    ckpt = read_checkpoint(small)
+    assert "optimizer" not in ckpt and "optimizer" in read_checkpoint(last)
+    floats = [v for v in ckpt["state_dict"].values() if v.is_floating_point()]
+    assert floats and all(v.dtype == torch.float16 for v in floats)
+    assert small.stat().st_size < 0.6 * last.stat().st_size
+    rgb = np.random.default_rng(3).integers(0, 255, (64, 64, 3), dtype=np.uint8)
+    full, half = load_segmenter(last), load_segmenter(small)
+    assert next(half.model.parameters()).dtype == torch.float32
+    np.testing.assert_allclose(half.predict_proba(rgb), full.predict_proba(rgb), atol=2e-2)
+
+
 # --- checkpoint refusals --------------------------------------------------------------------
 
 

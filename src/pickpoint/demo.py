@@ -16,7 +16,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-__all__ = ["run_core_demo", "run_fruit_demo", "run_harvest_demo", "run_tomato_demo", "register"]
+__all__ = ["run_core_demo", "run_fruit_demo", "run_harvest_demo", "run_lychee_demo",
+           "run_tomato_demo", "register"]  # fmt: skip
 
 
 def run_core_demo(out_dir: str | Path = "runs/demo/core") -> dict[str, Path]:
@@ -191,6 +192,56 @@ def run_tomato_demo(
     return results, score_tomato_results(results, frames, params), lines
 
 
+def run_lychee_demo(
+    out_dir: str | Path = "runs/demo-scm", n_frames: int = 4, seed: int = 2026,
+    model: str = "default",
+):  # fmt: skip
+    """Seed 003 on fresh lychee scenes: fruits, their clusters, the branch mask and each
+    cluster's cut on its branch in 3D, scored against the generator (docs/model-card-scm.md).
+    Returns (results, score dict, lines)."""
+    from pickpoint.data.lychee_task import LycheeGenerator, branch_mask, lychee_gt, lychee_targets
+    from pickpoint.data.synth import SynthParams
+    from pickpoint.data.synth.lychee_scene import LYCHEE_PARAMS
+    from pickpoint.eval.seed003_framework import LycheeImage, SCMScore, score_frame
+    from pickpoint.pipeline import HarvestPerception, PerceptionConfig
+    from pickpoint.pipeline.methods.scm import WORKING_DISTANCE_MM
+
+    gen = LycheeGenerator(SynthParams().replace(**LYCHEE_PARAMS), seed)
+    near, far = WORKING_DISTANCE_MM
+    perceive = HarvestPerception(model, config=PerceptionConfig(method="scm", near_mm=near,
+                                                                 far_mm=far))  # fmt: skip
+    seg = perceive.method.segmenter
+    total, results, lines = SCMScore(), [], []
+    for synth, res in _perceive_scenes(Path(out_dir), perceive, n_frames, seed, gen):
+        truth = lychee_gt(lychee_targets(synth))
+        img = LycheeImage(synth.frame_id, synth.color, synth.depth_mm, None, truth,
+                          branch_mask(synth))  # fmt: skip
+        pred_mask = None if seg is None else seg.predict(synth.color)
+        one = SCMScore()
+        for s in (one, total):
+            score_frame(s, res, img, pred_mask)
+        d = one.to_dict()
+        full = d["rows"]["+ segmentation"]
+        n_true = sum(1 for c in truth["clusters"] if c["labelled_fruits"] > 0)
+        lines.append(
+            f"{res.frame_id}: {res.counts.get('fruits', 0)} fruits vs {d['fruits_true']} "
+            f"labelled (P {d['precision']:.2f} R {d['recall']:.2f}), "
+            f"{res.counts.get('clusters', 0)} clusters vs {n_true}; cut within 10 px "
+            f"{_share(full['cut_within_tol'])} of {d['clusters_scored']} with a visible branch; "
+            f"{sum(res.timings_ms.values()):.0f} ms"
+        )
+        for rank, k in enumerate(res.harvest_sequence[:3]):
+            cut = res.point("cut")["xyz_base"][k] * 1000
+            lines.append(f"    #{rank + 1} cluster of {int(res.attributes['x_fruits'][k])} fruits,"
+                         f" cut at ({cut[0]:.0f}, {cut[1]:.0f}, {cut[2]:.0f}) mm")  # fmt: skip
+        results.append(res)
+    return results, total.to_dict(), lines
+
+
+def _share(v) -> str:
+    return "-" if v is None else f"{v:.0%}"
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if args.method == "tmppd":
@@ -205,6 +256,20 @@ def _cmd_demo(args: argparse.Namespace) -> int:
               f"cut point median {d['median_cut_error_px_640']:.1f} px, "
               f"{d['median_cut_error_mm']:.1f} mm; grasp points inside the fruit "
               f"{d['grasp_inside_mask']:.0%}")  # fmt: skip
+        print(f"  overlays, JSON and results.jsonl in {out.resolve()}")
+        return 0
+    if args.method == "scm":
+        out = Path(args.out if args.out != "runs/demo" else "runs/demo-scm")
+        results, d, lines = run_lychee_demo(out, args.frames, args.seed, args.model)
+        print(f"pickpoint demo --method scm: {len(results)} synthetic frames (seed {args.seed}), "
+              f"model {args.model} (seed 003, YOLO-SCM + DeepLab v3+ branches)")  # fmt: skip
+        for line in lines:
+            print("  " + line)
+        full, seg = d["rows"]["+ segmentation"], d["segmentation"]
+        print(f"  overall: fruit precision {d['precision']:.2f}, recall {d['recall']:.2f}; "
+              f"cluster ARI {full['ari_mean'] or float('nan'):.2f}; cut within 10 px "
+              f"{_share(full['cut_within_tol'])} of {d['clusters_scored']} clusters; branch "
+              f"mIoU {seg['miou'] if seg else float('nan'):.2f}")  # fmt: skip
         print(f"  overlays, JSON and results.jsonl in {out.resolve()}")
         return 0
     if args.method == "ctd":
@@ -243,8 +308,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=2026, help="scene seed (default 2026)")
     p.add_argument("--model", default="default", help="'default' (the method's shipped model) "
                    "or a .pt checkpoint")  # fmt: skip
-    p.add_argument("--method", choices=("starbl", "tmppd", "ctd"), default="starbl",
+    p.add_argument("--method", choices=("starbl", "tmppd", "ctd", "scm"), default="starbl",
                    help="starbl: bunches and their cutting point (seed 000, default); tmppd: "
                    "large tomatoes, ripeness, cut and grasp points, yield (seed 001); ctd: single "
-                   "ripe fruit with diameter and gripper opening (seed 002)")  # fmt: skip
+                   "ripe fruit with diameter and gripper opening (seed 002); scm: lychee "
+                   "clusters and the cut on their branch (seed 003)")  # fmt: skip
     p.set_defaults(func=_cmd_demo)

@@ -1,6 +1,7 @@
 """The models shipped inside the package, trained by the project: StarBL-YOLO (seed 000, the
-``default``; docs/model-card.md), YOLO-TMPPD (seed 001; docs/model-card-tmppd.md) and
-YOLOv7-tiny-CTD (seed 002; docs/model-card-ctd.md)."""
+``default``; docs/model-card.md), YOLO-TMPPD (seed 001; docs/model-card-tmppd.md),
+YOLOv7-tiny-CTD (seed 002; docs/model-card-ctd.md) and YOLO-SCM with its DeepLab v3+ branch
+segmenter (seed 003; docs/model-card-scm.md)."""
 
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ SHIPPED_WEIGHTS: dict[str, tuple[str, str, str]] = {
     "starbl": (DEFAULT_WEIGHTS, "default-model", "docs/model-card.md"),
     "tmppd": ("yolo-tmppd-synth.pt", "tmppd-model", "docs/model-card-tmppd.md"),
     "ctd": ("yolov7-tiny-ctd-synth.pt", "ctd-model", "docs/model-card-ctd.md"),
+    "scm": ("yolo-scm-synth.pt", "scm-model", "docs/model-card-scm.md"),
 }
 
 

@@ -12,6 +12,7 @@ nc: 1 # lychee
 channels: 3
 input_order: BGR
 input_encoding: rgb # pickpoint.rgbd.encodings: colour only
+method: scm # pickpoint.pipeline.methods.scm (seed 003 §3.2-3.4)
 box_loss: mpdiou # ciou | mpdiou (seed 003); a training argument overrides it
 scales: # [depth, width, max_channels]
   s: [0.50, 0.50, 1024]

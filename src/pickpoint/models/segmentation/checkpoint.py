@@ -29,7 +29,7 @@ from typing import Any
 from pickpoint.errors import CheckpointError
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "REQUIRED_KEYS", "build_from_checkpoint",
-           "read_checkpoint", "save_checkpoint"]  # fmt: skip
+           "read_checkpoint", "save_checkpoint", "strip_checkpoint"]  # fmt: skip
 
 FORMAT = "pickpoint-segmentation"
 FORMAT_VERSION = 1
@@ -66,6 +66,17 @@ def save_checkpoint(path: str | Path, ckpt: dict[str, Any]) -> Path:
     torch.save(ckpt, tmp)
     os.replace(tmp, path)
     return path
+
+
+def strip_checkpoint(src: str | Path, dst: str | Path) -> Path:
+    """Write ``src`` to ``dst`` for shipping: floating-point weights in float16 and no optimizer
+    state (half the size of ``best.pt``; :func:`build_from_checkpoint` loads them back into the
+    float32 model, whose predictions then differ only by float16 rounding)."""
+    ckpt = read_checkpoint(src)
+    ckpt.pop("optimizer", None)
+    ckpt["state_dict"] = {k: v.half() if v.is_floating_point() else v
+                          for k, v in ckpt["state_dict"].items()}  # fmt: skip
+    return save_checkpoint(dst, ckpt)
 
 
 def _refused(path: Path) -> CheckpointError:
