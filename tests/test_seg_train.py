@@ -267,8 +267,7 @@ def test_save_load_round_trip_gives_identical_predictions(trained, tmp_path):
         assert torch.equal(value, state[key])
 
 
-def test_stripped_checkpoint_is_float16_without_optimizer_and_predicts_the_same(trained,
-                                                                               tmp_path):  # fmt: skip
+def test_stripped_checkpoint_is_float16_and_predicts_the_same(trained, tmp_path):
     from pickpoint.models.segmentation.checkpoint import strip_checkpoint
 
     last = trained.best.parent / "last.pt"
