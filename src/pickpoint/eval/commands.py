@@ -56,6 +56,10 @@ def _cmd(args: argparse.Namespace) -> int:
         from pickpoint.eval.seed003_grouping import run_grouping_command
 
         return run_grouping_command(args)
+    if args.kind == "scm-segmentation":
+        from pickpoint.eval.seed003_segmentation import run_segmentation_command
+
+        return run_segmentation_command(args)
     if args.kind == "scm-framework":
         from pickpoint.eval.seed003_framework import run_framework_command
 
@@ -148,12 +152,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("experiment", help="train + evaluate the papers' tables")
     p.add_argument("kind", choices=["ablation", "compare", "nms", "ctd-compare", "tmppd-ablation",
                                     "tmppd-compare", "tmppd-convs", "scm-ablation", "scm-seeds",
-                                    "scm-conditions", "scm-grouping", "scm-framework"],
+                                    "scm-conditions", "scm-grouping", "scm-framework",
+                                    "scm-segmentation"],
                    help="ablation / compare: seed 000 Tables 1-2; nms: seed 002 Table 1 on one "
                    "trained model; ctd-compare: seed 002 Table 3; tmppd-convs / -ablation / "
                    "-compare: seed 001 Tables 3-5 on tomato data; scm-conditions / -seeds / "
                    "-ablation: seed 003 Tables 2-3 / 4 / 5 on lychee detection data; "
-                   "scm-grouping / -framework: seed 003 §3.2 / §3.5")  # fmt: skip
+                   "scm-grouping / -segmentation / -framework: seed 003 §3.2 / §3.3 (Table 7) / "
+                   "§3.5 (Table 10)")  # fmt: skip
     p.add_argument("--data", required=True, help="Ultralytics data.yaml (ablation/compare: pose, "
                    "4-channel; nms: the seed 002 detection set with raw/ depth; ctd-compare: the "
                    "ctd-encoded set, with --data-rgb and --data-rgbd beside it; tmppd-*: the "

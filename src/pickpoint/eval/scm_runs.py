@@ -274,6 +274,9 @@ def add_arguments(p) -> None:
     p.add_argument("--reuse", nargs="+", metavar="DIR", default=[], help="scm-*: finished runs "
                    "of these scm-* folders (same settings and data) are evaluated, not trained "
                    "again; e.g. scm-conditions --reuse runs/experiment/scm-seeds")  # fmt: skip
+    p.add_argument("--branch-model", dest="branch_model", help="scm-framework: the branch "
+                   "segmenter (pickpoint train-seg); without it no cut point")  # fmt: skip
+    p.add_argument("--limit", type=int, help="scm-framework: score only the first N frames")
     p.set_defaults(seeds=_DefaultSeeds(p.get_default("seeds") or [0]))
 
 
