@@ -295,8 +295,9 @@ def add_arguments(p) -> None:
         "--conf",
         type=float,
         default=None,
-        help="tmppd-*: operating confidence of "
-        "P/R/F1, Eq. 2 and Fig. 12 (default: the best mean F1 on the test split)",
+        help="tmppd-*: operating confidence of P/R/F1, Eq. 2 and Fig. 12 (default: the best "
+        "mean F1 on the test split); scm-conditions: of the subsets' P/R/F1 (default: "
+        "Ultralytics' F1-optimal confidence on the whole test split)",
     )
     p.add_argument("--fps-runs", type=int, default=20, help="tmppd-*: timed CPU predictions")
 
