@@ -96,6 +96,10 @@ scm-model: $(STAMP)
 	$(BIN)/pickpoint train --model yolo-scm --data $(SCM_DS)/data.yaml --epochs 20 --imgsz 320 \
 	    --batch 8 --workers 2 --seed 0 --project $(CURDIR)/runs/train --name scm-s0 \
 	    --set cache=ram --set close_mosaic=5 --set plots=False --set nbs=8 --set exist_ok=True
+	$(BIN)/pickpoint train --model runs/train/scm-s0/weights/best.pt --data $(SCM_DS)/data.yaml \
+	    --epochs 6 --imgsz 320 --batch 8 --workers 2 --seed 0 --optimizer SGD --lr0 0.002 \
+	    --project $(CURDIR)/runs/train --name scm-s0-ft --set cache=ram --set close_mosaic=3 \
+	    --set plots=False --set nbs=8 --set warmup_epochs=0 --set exist_ok=True
 	OMP_NUM_THREADS=1 $(BIN)/pickpoint train-seg --data $(SCM_DS)/seg.yaml --model resnet-focal \
 	    --epochs 12 --imgsz 640 --crop 320 --scale-min 0.75 --scale-max 1.25 --batch 8 --seed 0 \
 	    --project $(CURDIR)/runs/segment --name branch-s0 --exist-ok
@@ -103,7 +107,7 @@ scm-model: $(STAMP)
 	$(BIN)/python -c "from pickpoint.models.segmentation.checkpoint import strip_checkpoint; \
 	    strip_checkpoint('runs/segment/branch-s0/weights/best.pt', \
 	    'src/pickpoint/weights/scm-branch-synth.pt')"
-	$(BIN)/python scripts/scm_operating_point.py runs/train/scm-s0/weights/best.pt \
+	$(BIN)/python scripts/scm_operating_point.py runs/train/scm-s0-ft/weights/best.pt \
 	    --data datasets/lychee-s3 --out src/pickpoint/weights/yolo-scm-synth.pt
 	$(BIN)/python scripts/scm_model_card.py src/pickpoint/weights/yolo-scm-synth.pt \
 	    src/pickpoint/weights/scm-branch-synth.pt --data datasets/lychee-s7

@@ -43,7 +43,7 @@ def main() -> None:
     ap.add_argument("weights")
     ap.add_argument("branch_weights")
     ap.add_argument("--data", default="datasets/lychee-s7")
-    ap.add_argument("--train-run", default="runs/train/scm-s0")
+    ap.add_argument("--train-run", default="runs/train/scm-s0-ft")
     ap.add_argument("--seg-run", default="runs/segment/branch-s0")
     ap.add_argument("--out", default=str(ROOT / "docs" / "model-card-scm.md"))
     ap.add_argument("--json", default=str(ROOT / "docs" / "results" / "scm-model.json"))
@@ -106,7 +106,8 @@ def _write_card(args, rec, table, last, seg_last) -> None:
                     f"{float(last.get('metrics/mAP50(B)', 'nan')):.3f}, mAP50-95 "
                     f"{float(last.get('metrics/mAP50-95(B)', 'nan')):.3f}; "
                     f"{float(last.get('time', 'nan')) / 60:.0f} min for {last.get('epoch', '?')} "
-                    "epochs on this CPU, shared with the segmenter's training.")  # fmt: skip
+                    "epochs of the second stage on this CPU (the first: about 45 min for 20), shared "
+                    "with the segmenter's training.")  # fmt: skip
     if seg_last:
         seg_line = (f"Branch segmenter, last epoch (val): mIoU {float(seg_last['val_miou']):.3f}, "
                     f"fwIoU {float(seg_last['val_fwiou']):.3f}, branch IoU "
@@ -133,7 +134,9 @@ A demonstration pair: they have never seen a real orchard. Train on your own pho
 {cmd}
 ```
 Training set: generator seed 0, 400 frames at 640x480 (320 train / 40 val / 40 test). The
-detector trains at 320 px (fruits are 17-56 px across at 640, median 29 px); the segmenter on
+detector trains at 320 px (fruits are 17-56 px across at 640, median 29 px), from scratch with
+Ultralytics' SGD recipe for 20 epochs (batch 8, `nbs=8`), then 6 more from the best weights at
+lr0 0.002 without warm-up (mosaic off for the last 3); the segmenter (12 epochs, batch 8) on
 320 px crops at full resolution (thin branches keep their 2-5 px width) and runs on whole frames.
 Operating point (`scripts/scm_operating_point.py` on 40 frames of seed 3, grid in
 `results/scm-operating-point.json`), stored in the detector's weights: `{json.dumps(op)}`.
