@@ -237,3 +237,22 @@ def test_the_branch_class_comes_from_the_segmenters_names_and_the_model_path_fro
     assert method(seg, branch_class=1).branch_class(seg) == 1
     assert method(branch_model="off").branch_model_path() is None
     assert str(method(branch_model="w/seg.pt").branch_model_path()) == "w/seg.pt"
+
+
+def test_a_cut_depth_far_from_the_clusters_fruit_falls_back_to_their_depth():
+    """The branches read 480 mm, 20 mm in front of their fruit (500 mm): the cut keeps the
+    branch's depth (source 0). Read 1500 mm instead (the background seen through a thin
+    branch), they are 1 m behind the fruit, beyond ``cut_depth_max_offset_m`` 0.2: the cut takes
+    the median depth of the cluster's fruit, 0.5 m (source 1)."""
+    out = method(FakeSegmenter(branch_mask())).postprocess(results(), frame=frame_inputs())
+    np.testing.assert_allclose(out.points_depth_m[6:, 0], [0.48, 0.48])
+    assert out.attributes["x_cut_depth_source"].tolist() == [-1] * 6 + [0, 0]
+    far = frame_inputs()
+    far.depth_mm[branch_mask() == 1] = 1500
+    out = method(FakeSegmenter(branch_mask())).postprocess(results(), frame=far)
+    np.testing.assert_allclose(out.points_depth_m[6:, 0], [0.5, 0.5])
+    assert out.attributes["x_cut_depth_source"].tolist() == [-1] * 6 + [1, 1]
+    # with a larger tolerance the branch's own (wrong) reading stays
+    out = method(FakeSegmenter(branch_mask()), cut_depth_max_offset_m=2.0).postprocess(
+        results(), frame=far)  # fmt: skip
+    np.testing.assert_allclose(out.points_depth_m[6:, 0], [1.5, 1.5])

@@ -112,14 +112,17 @@ def test_max_gap_stops_the_climb_once_the_branch_is_lost():
     assert capped.rule == "highest" and capped.xy.tolist() == [22.5, 2.5]
 
 
-def test_cut_depth_is_the_median_of_branch_pixels_only():
+def test_cut_depth_is_a_low_percentile_of_branch_pixels_only():
     depth = np.full((20, 20), 900, np.uint16)
     mask = np.zeros((20, 20), bool)
     mask[:, 10] = True
     depth[:, 10] = np.arange(20) + 500  # 500..519 mm down the branch
     depth[5, 10] = 0  # no reading: ignored
-    # window rows 4..12 around (10.5, 8.5): depths 504, (505 missing), 506..512 -> median 508.5
-    assert cut_depth_m(depth, mask, np.array([10.5, 8.5]), radius_px=4) == pytest.approx(0.5085)
+    # window rows 4..12 around (10.5, 8.5): depths 504, (505 missing), 506..512; the 10th
+    # percentile (linear) sits 0.7 of the way from 504 to 506 -> 505.4; the median 508.5
+    xy = np.array([10.5, 8.5])
+    assert cut_depth_m(depth, mask, xy, radius_px=4) == pytest.approx(0.5054)
+    assert cut_depth_m(depth, mask, xy, radius_px=4, percentile=50) == pytest.approx(0.5085)
     assert math.isnan(cut_depth_m(depth, mask, np.array([2.5, 8.5]), radius_px=2))
     assert math.isnan(cut_depth_m(depth, mask, np.array([math.nan, 1.0])))
 

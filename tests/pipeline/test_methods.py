@@ -169,11 +169,12 @@ def test_starbl_on_the_generic_driver_reproduces_the_previous_pipeline():
 
 
 def test_models_without_a_method_of_their_own_are_told_to_choose(rig):
-    """A network without post-processing of its own (seed 003's detector, for now) gets no
-    guessed method; seed 001's names its own."""
+    """A network without post-processing of its own (seed 001's YOLOv8s-pose baseline row)
+    gets no guessed method; seed 001's and seed 003's models name their own."""
     import pickpoint.models as pm
 
-    model = pm.create("yolo-scm", scale="n")
+    model = pm.create("yolov8s-pose-tomato")
     with pytest.raises(ConfigError, match="names no method .* choose one with --method"):
         method_for_model(model)
     assert method_for_model(pm.create("yolo-tmppd", scale="n")) == "tmppd"
+    assert method_for_model(pm.create("yolo-scm", scale="n")) == "scm"

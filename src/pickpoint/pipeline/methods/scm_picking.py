@@ -277,13 +277,19 @@ def tracked_picking_point(
 
 
 def cut_depth_m(
-    depth_mm: np.ndarray, branch_mask: np.ndarray, xy: np.ndarray, radius_px: int = 4
-) -> float:
-    """Depth of a picking point on a thin branch: the median depth (metres) of the *branch*
-    pixels with a reading in the (2 r + 1)^2 window around the point; NaN without any.
+    depth_mm: np.ndarray, branch_mask: np.ndarray, xy: np.ndarray, radius_px: int = 4,
+    percentile: float = 10.0,
+) -> float:  # fmt: skip
+    """Depth of a picking point on a thin branch: the ``percentile`` (default the 10th) of the
+    depths (metres) of the *branch* pixels with a reading in the (2 r + 1)^2 window around the
+    point; NaN without any.
 
     A branch is a few pixels wide, so most of a window around the cut lies on what is behind
-    it; restricting the depths to the branch mask keeps the branch's own.
+    it; restricting the depths to the branch mask keeps the branch's own. A low percentile
+    rather than the median: a segmented branch is a pixel or two wider than the branch, and a
+    depth sensor's flying pixels at its edges lie between the branch and the background, so the
+    nearest readings are the branch's (on our held-out frames the median put cuts beyond the
+    working distance, docs/seed003.md).
 
     Example:
         >>> d = np.full((9, 9), 900, np.uint16); d[:, 4] = 500
@@ -306,7 +312,7 @@ def cut_depth_m(
         return math.nan
     win, on = dep[ys:ye, xs:xe], msk[ys:ye, xs:xe]
     vals = win[on & (win > 0)]
-    return float(np.median(vals)) / 1000.0 if vals.size else math.nan
+    return float(np.percentile(vals, percentile)) / 1000.0 if vals.size else math.nan
 
 
 def harvest_priority(
