@@ -398,3 +398,22 @@ def test_train_seg_argument_errors(tmp_path, capsys):
     path = make_dataset(tmp_path / "ds", 2, 1, 32)
     assert main(["train-seg", "--data", str(path), "--imgsz", "40", "--quiet"]) == 2
     assert "imgsz must be a multiple of 16, got 40" in capsys.readouterr().err
+
+
+def test_initial_weights_start_a_fine_tune_and_other_variants_are_refused(trained, data,
+                                                                          tmp_path):  # fmt: skip
+    """With a vanishing learning rate a fine-tune from ``best.pt`` keeps its parameters (the
+    BatchNorm statistics move on in training mode, so predictions are not compared)."""
+    kw = {**TINY, "epochs": 1, "lr0": 1e-12, "momentum": 0.0, "weight_decay": 0.0}
+    ft = train_segmentation(data, "resnet-focal", weights=str(trained.best),
+                            project=str(tmp_path), name="ft", verbose=False, **kw)  # fmt: skip
+    start = dict(load_segmenter(trained.best).model.named_parameters())
+    for name, value in load_segmenter(ft.last).model.named_parameters():
+        torch.testing.assert_close(value, start[name], atol=1e-6, rtol=0)
+    scratch = dict(load_segmenter(train_segmentation(
+        data, "resnet-focal", project=str(tmp_path), name="s", verbose=False, seed=5,
+        **{k: v for k, v in kw.items() if k != "seed"}).last).model.named_parameters())  # fmt: skip
+    assert any(not torch.equal(scratch[n], v) for n, v in start.items())
+    with pytest.raises(ConfigError, match="resnet-focal .* cannot initialise a resnet-ce"):
+        train_segmentation(data, "resnet-ce", weights=str(trained.best), project=str(tmp_path),
+                           name="bad", verbose=False, **kw)  # fmt: skip

@@ -163,6 +163,8 @@ def register(subparsers: Any) -> None:
                    help="random scale range, low end (default 0.5)")  # fmt: skip
     p.add_argument("--scale-max", dest="scale_max", type=float,
                    help="random scale range, high end (default 2.0)")  # fmt: skip
+    p.add_argument("--weights", help="initial weights: a checkpoint of the same variant and "
+                   "classes (fine-tune); default from scratch")  # fmt: skip
     p.add_argument("--lr0", type=float, help="base learning rate of Formula 16 (default 0.01)")
     p.add_argument("--power", type=float, help="power of Formula 16 (default 0.9)")
     p.add_argument("--momentum", type=float, help="SGD momentum (default 0.9)")

@@ -68,6 +68,9 @@ class SegTrainConfig:
     #: random scale range around the letterbox scale
     scale_min: float = 0.5
     scale_max: float = 2.0
+    #: initial weights: a pickpoint segmentation checkpoint of the same variant, backbone and
+    #: classes (a fine-tune; ``None``: from scratch, the paper's setting)
+    weights: str | None = None
     lr0: float = 0.01  # seed 003 §3.3: base_lr 0.01
     power: float = 0.9  # Formula 16's power (DeepLab's 0.9; the paper plots several, Fig. 21)
     momentum: float = 0.9
@@ -237,6 +240,19 @@ def train_segmentation(
     return _fit(cfg, dataset, samples, Path(run_dir), ckpt, verbose)
 
 
+def _load_initial(net: Any, cfg: SegTrainConfig, num_classes: int, backbone: str) -> None:
+    """Start from ``cfg.weights`` (float16 shipping copies included); refuse another variant,
+    backbone or class count by name."""
+    from pickpoint.models.segmentation.checkpoint import read_checkpoint
+
+    init = read_checkpoint(cfg.weights, num_classes=num_classes)
+    if (init["variant"], init["backbone"]) != (cfg.model, backbone):
+        raise ConfigError(f"{cfg.weights}: a {init['variant']} ({init['backbone']}) checkpoint "
+                          f"cannot initialise a {cfg.model} ({backbone}) model")  # fmt: skip
+    net.load_state_dict({k: v.float() if v.is_floating_point() else v
+                         for k, v in init["state_dict"].items()}, strict=True)  # fmt: skip
+
+
 def _fit(cfg, dataset, samples, run_dir: Path, ckpt, verbose: bool) -> SegTrainResult:
     import torch
     import yaml
@@ -264,6 +280,8 @@ def _fit(cfg, dataset, samples, run_dir: Path, ckpt, verbose: bool) -> SegTrainR
     device = _resolve_device(cfg.device)
     torch.manual_seed(cfg.seed)
     net = build_segmentation_model(cfg.model, dataset.num_classes, backbone).to(device)
+    if cfg.weights and ckpt is None:
+        _load_initial(net, cfg, dataset.num_classes, backbone)
     loss_fn = build_loss(variant.loss, dataset.ignore_index).to(device)
     opt = torch.optim.SGD(net.parameters(), lr=cfg.lr0, momentum=cfg.momentum,
                           weight_decay=cfg.weight_decay)  # fmt: skip
