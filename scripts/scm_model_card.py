@@ -22,7 +22,8 @@ from _training_runs import last_epoch  # scripts/_training_runs.py
 
 ROOT = Path(__file__).resolve().parents[1]
 #: name -> method options of the evaluated settings (the first: the shipped defaults)
-VARIANTS = (("shipped (tracked scan)", {}), ("paper scan (§3.4 as written)", {"scan": "paper"}))
+VARIANTS = (("shipped (tracked scan)", {}, None), ("paper scan (§3.4 as written)",
+            {"scan": "paper"}, None), ("true branch masks (diagnostic)", {}, "truth"))
 #: The bars of the seed 003 work (docs/seed003.md): value, higher is better.
 BARS = {"precision": 0.9, "recall": 0.9, "ari": 0.85, "miou": 0.8, "cut_within_10px": 0.9}
 
@@ -57,17 +58,19 @@ def main() -> None:
     from pickpoint.models.segmentation import load_segmenter
 
     rows, tables = [], {}
-    for name, opts in VARIANTS:
+    for (name, opts, branch), folder in zip(VARIANTS, ("shipped", "paper-scan", "true-masks"),
+                                            strict=True):  # fmt: skip
         t0 = time.perf_counter()
-        out = ROOT / "docs" / "results" / "scm-heldout" / ("paper-scan" if opts else "shipped")
-        rec = run_framework(args.data, args.weights, args.branch_weights, out, options=opts)
+        out = ROOT / "docs" / "results" / "scm-heldout" / folder
+        rec = run_framework(args.data, args.weights, branch or args.branch_weights, out,
+                            options=opts)  # fmt: skip
         ms = (time.perf_counter() - t0) / max(rec["frames"], 1) * 1e3
         rows.append({"variant": name, "options": opts, **_flat(rec), "ms_per_frame": ms})
         tables[name] = framework_table(rec)
         print(name, rows[-1], flush=True)
     det = PickpointYOLO(args.weights)
     seg = load_segmenter(args.branch_weights, num_classes=2)
-    cx = complexity(det.model, 640)
+    cx = complexity(det, 640)
     d = rows[0]
     met = {k: d[k] is not None and d[k] >= v for k, v in BARS.items()}
     record = {"weights": Path(args.weights).name, "branch_weights": Path(args.branch_weights).name,
@@ -155,6 +158,9 @@ its photos), branch mIoU ≥ 0.8 (seed: 0.797), the cut point within 10 px of th
 | settings | fruit P | fruit R | ARI | branch mIoU | cut within 10 px | cut median (px) | cut median 3D (mm) | ms / frame |
 |---|---|---|---|---|---|---|---|---|
 {rows}
+
+The last row replaces the segmenter by the generator's own branch masks: what the picking point
+reaches when the branches are segmented perfectly, i.e. what the segmentation costs.
 
 The framework ablation of seed 003 Table 10 on the same frames (shipped settings):
 

@@ -147,3 +147,14 @@ def test_framework_command_needs_a_model():
     args = SimpleNamespace(model=None, data="d", out=None, split="test", device="cpu")
     with pytest.raises(ConfigError, match="--model"):
         run_framework_command(args)
+
+
+def test_truth_segmenter_returns_each_frames_own_mask_and_refuses_strangers():
+    from pickpoint.eval.seed003_framework import TruthSegmenter
+
+    a, b = frame(np.ones((80, 240), np.uint8)), frame(np.zeros((80, 240), np.uint8))
+    b.color = np.full((80, 240, 3), 7, np.uint8)
+    seg = TruthSegmenter([a, b])
+    assert seg.predict(a.color).sum() == 80 * 240 and seg.predict(b.color).sum() == 0
+    with pytest.raises(ConfigError, match="not in the dataset"):
+        seg.predict(np.full((80, 240, 3), 9, np.uint8))

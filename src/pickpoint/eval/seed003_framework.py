@@ -44,8 +44,8 @@ from pickpoint.eval.instances import Instances
 from pickpoint.eval.matching import match_instances
 from pickpoint.eval.segmentation import clustering_ari, segmentation_iou
 
-__all__ = ["CUT_TOLERANCE_PX", "FRAMEWORK_ROWS", "LycheeImage", "SCMScore", "load_lychee_images",
-           "run_framework", "run_framework_command", "score_scm_frames"]  # fmt: skip
+__all__ = ["CUT_TOLERANCE_PX", "FRAMEWORK_ROWS", "LycheeImage", "SCMScore", "TruthSegmenter",
+           "load_lychee_images", "run_framework", "run_framework_command", "score_scm_frames"]  # fmt: skip
 
 #: The bar's tolerance on the cut point, pixels at the frame's resolution (640 x 480 here).
 CUT_TOLERANCE_PX = 10.0
@@ -222,6 +222,24 @@ def score_frame(score: SCMScore, result: Any, frame: LycheeImage, pred_mask: np.
         score.seg_pred.append(pred_mask)
 
 
+class TruthSegmenter:
+    """A stand-in branch segmenter that returns the dataset's own branch mask of each frame
+    (looked up by the colour image's bytes): scoring with it isolates what the segmentation
+    costs the picking point (a diagnostic, ``branch_model="truth"`` in :func:`run_framework`)."""
+
+    names = ("background", "branch")
+    num_classes = 2
+
+    def __init__(self, frames: list[LycheeImage]) -> None:
+        self._masks = {hash(f.color.tobytes()): f.branch_mask for f in frames}
+
+    def predict(self, color_rgb: np.ndarray) -> np.ndarray:
+        mask = self._masks.get(hash(np.ascontiguousarray(color_rgb).tobytes()))
+        if mask is None:
+            raise ConfigError("TruthSegmenter: a frame that is not in the dataset")
+        return mask
+
+
 def score_scm_frames(perceive: Any, frames: list[LycheeImage], segmenter: Any = None,
                      progress: bool = True) -> tuple[SCMScore, list[Any]]:  # fmt: skip
     """Run ``perceive`` (a ``scm`` HarvestPerception) on every frame and score it; the branch
@@ -267,11 +285,15 @@ def run_framework(data: str | Path, model: str, branch_model: str | None, out: s
     from pickpoint.pipeline.methods.scm import WORKING_DISTANCE_MM
 
     frames = load_lychee_images(data, split, limit)
-    seg = load_segmenter(branch_model, num_classes=2, device=device) if branch_model else None
+    if branch_model == "truth":
+        seg = TruthSegmenter(frames)
+    else:
+        seg = load_segmenter(branch_model, num_classes=2, device=device) if branch_model else None
     near, far = WORKING_DISTANCE_MM
     cfg = PerceptionConfig(method="scm", near_mm=near, far_mm=far, device=device,
-                           method_options={**(options or {}),
-                                           "branch_model": branch_model or "off"})  # fmt: skip
+                           method_options={**(options or {}), "branch_model":
+                                           "off" if branch_model in (None, "truth")
+                                           else branch_model})  # fmt: skip
     perceive = HarvestPerception(model, frames[0].rig, config=cfg)
     if seg is not None:
         perceive.method.segmenter = seg
