@@ -45,7 +45,8 @@ from pickpoint.eval.matching import match_instances
 from pickpoint.eval.segmentation import clustering_ari, segmentation_iou
 
 __all__ = ["CUT_TOLERANCE_PX", "FRAMEWORK_ROWS", "LycheeImage", "SCMScore", "TruthSegmenter",
-           "load_lychee_images", "run_framework", "run_framework_command", "score_scm_frames"]  # fmt: skip
+           "load_lychee_images", "run_framework", "run_framework_command",
+           "score_scm_frames"]  # fmt: skip
 
 #: The bar's tolerance on the cut point, pixels at the frame's resolution (640 x 480 here).
 CUT_TOLERANCE_PX = 10.0
