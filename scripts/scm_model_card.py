@@ -116,6 +116,24 @@ def _write_card(args, rec, table, last, seg_last) -> None:
                     f"fwIoU {float(seg_last['val_fwiou']):.3f}, branch IoU "
                     f"{float(seg_last['iou_branch']):.3f}.")  # fmt: skip
     op = rec["operating_point"]
+    truth = next((r for r in rec["rows"] if r["variant"].startswith("true branch")), None)
+    gap = ("- Fruit recall: the F1-best threshold of the calibration seed trades recall for "
+           "precision; a longer schedule (the detector's mAP50 still rose in its last epochs) is "
+           "the known lever.\n- ARI: 3D MeanShift at the calibrated bandwidth; frames with "
+           "touching clusters are the misses (Table 6 in `results/scm-grouping/`).")
+    if truth is not None:
+        gap += (f"\n- The cut point: with the generator's branch masks the same detections, "
+                f"groups and scan put {truth['cut_within_10px']:.0%} of the cuts within 10 px "
+                f"(median {truth['cut_median_px']:.1f} px, {truth['cut_median_mm_3d']:.1f} mm in "
+                f"3D), with the shipped segmenter {d['cut_within_10px']:.0%}. The segmenter's "
+                "mIoU is carried by the thick main branches; it misses most of the 2-5 px "
+                "fruit-bearing branches and sub-branches that the scan climbs - seed 003's own "
+                "failure case (§3.4) and the reason for its ResDense-Focal backbone. What would "
+                "reach the bar: a segmenter that resolves thin branches (longer training, the "
+                "ResDense backbone, crops sampled around forks, a thin-structure loss), then the "
+                "remaining third of misses with true masks: forks hidden behind fruit or leaves and "
+                "clusters merged or split by the grouping.")
+
     text = f"""# Model card: `yolo-scm-synth` + `scm-branch-synth` (seed 003, lychee clusters)
 
 Two networks trained from scratch by this project on synthetic lychee canopies
@@ -171,6 +189,10 @@ one-to-one at IoU ≥ 0.5; ARI over the matched fruits of each frame; a cluster 
 branch is scored against the predicted cluster most of its matched fruits fell into (none: a
 miss); the cut error is the pixel distance to the fork of the fruit-bearing branch (the true cut),
 and in 3D against its camera-frame position. {d["clusters_scored"]} clusters were scored.
+
+## What the bars need
+
+{gap}
 
 ## Limits
 
