@@ -213,9 +213,9 @@ def test_a_method_without_shipped_weights_names_the_shipped_ones():
     from pickpoint.errors import FileFormatError
     from pickpoint.pipeline.weights import default_weights
 
-    with pytest.raises(FileFormatError, match=r"method 'scm' ships no trained model \(shipped: "
-                       r"\['ctd', 'starbl', 'tmppd'\]\)"):  # fmt: skip
-        default_weights("scm")
+    with pytest.raises(FileFormatError, match=r"method 'mylab' ships no trained model \(shipped: "
+                       r"\['ctd', 'scm', 'starbl', 'tmppd'\]\)"):  # fmt: skip
+        default_weights("mylab")
 
 
 def test_the_operating_point_a_model_carries_is_the_default_and_the_config_wins():
