@@ -68,7 +68,7 @@ def test_clusters_group_fruit_targets_and_carry_a_cut_on_the_branch(perceive, re
         # 3D: the cut's own depth, back-projected (corner-origin pixels -> centre convention)
         z = cut["depth_m"][k]
         if np.isfinite(z):
-            expect = back_project(xy[None] - 0.5, np.array([z]), perceive.rig.color)[0]
+            expect = back_project(xy[None] - 0.5, np.array([z]), scene.rgbd_frame().rig.color)[0]
             np.testing.assert_allclose(cut["xyz_camera"][k], expect, atol=1e-6)
 
 
