@@ -43,7 +43,7 @@ from pickpoint.data.lychee_task import (
     lychee_gt,
     lychee_targets,
 )
-from pickpoint.data.output import _imwrite, _mark_incomplete, _prepare_out
+from pickpoint.data.output import _imwrite, _interrupted, _mark_incomplete, _prepare_out, _settle
 from pickpoint.data.split import SPLITS, split_sources
 from pickpoint.data.synth import SynthFrame, SynthParams
 from pickpoint.data.synth.lychee_scene import KIND_ROLES, LIGHT_SHARES, LYCHEE_PARAMS
@@ -222,17 +222,11 @@ def write_lychee_dataset(
             if sheet and len(sheet_list) < sheet_frames:
                 sheet_list.append(frame)
             bar.update()
-            if len(jobs) > 16:  # bound memory; surface errors early
-                for j in jobs:
-                    j.result()
-                jobs = []
+            jobs = _settle(jobs)
         for j in jobs:
             j.result()
     except KeyboardInterrupt:
-        raise KeyboardInterrupt(
-            f"stopped after {stats.frames} of {n} frames; {out} is incomplete and keeps "
-            f"{INCOMPLETE_MARKER} (write it again with --overwrite)"
-        ) from None
+        raise _interrupted(stats.frames, n, out) from None
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
         bar.close()

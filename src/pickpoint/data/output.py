@@ -64,3 +64,21 @@ def _mark_incomplete(out: Path) -> None:
         )
     except OSError as exc:
         raise FileFormatError(f"synth: cannot write to --out {out} ({exc})") from None
+
+
+def _settle(jobs: list, limit: int = 16) -> list:
+    """Wait for the background PNG writes once more than ``limit`` are queued (bounds memory and
+    surfaces a write error early); returns the list still pending."""
+    if len(jobs) <= limit:
+        return jobs
+    for j in jobs:
+        j.result()
+    return []
+
+
+def _interrupted(frames: int, n: int, out: Path) -> KeyboardInterrupt:
+    """The Ctrl-C a writer raises: how far it got and how to finish the folder."""
+    return KeyboardInterrupt(
+        f"stopped after {frames} of {n} frames; {out} is incomplete and keeps "
+        f"{INCOMPLETE_MARKER} (write it again with --overwrite)"
+    )

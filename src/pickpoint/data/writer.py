@@ -60,6 +60,7 @@ from pickpoint.data.ground_truth import frame_annotation as frame_annotation
 from pickpoint.data.ground_truth import ground_truth as ground_truth
 from pickpoint.data.output import _OUTPUTS as _OUTPUTS
 from pickpoint.data.output import _imwrite as _imwrite
+from pickpoint.data.output import _interrupted, _settle
 from pickpoint.data.output import _mark_incomplete as _mark_incomplete
 from pickpoint.data.output import _prepare_out as _prepare_out
 from pickpoint.data.split import SPLITS, split_sources
@@ -351,17 +352,11 @@ def write_dataset(
             if sheet and len(sheet_list) < sheet_frames:
                 sheet_list.append(frame)
             bar.update()
-            if len(jobs) > 16:  # bound memory; surface errors early
-                for j in jobs:
-                    j.result()
-                jobs = []
+            jobs = _settle(jobs)
         for j in jobs:
             j.result()
     except KeyboardInterrupt:
-        raise KeyboardInterrupt(
-            f"stopped after {stats.frames} of {n} frames; {out} is incomplete and keeps "
-            f"{INCOMPLETE_MARKER} (write it again with --overwrite)"
-        ) from None
+        raise _interrupted(stats.frames, n, out) from None
     finally:
         # On Ctrl-C or an error: drop the queued PNG writes and wait for the one in progress,
         # so that no background thread writes into OUT after this function has returned.

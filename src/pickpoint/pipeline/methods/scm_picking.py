@@ -83,6 +83,22 @@ def _rect(rect: np.ndarray) -> tuple[float, float, float, float]:
     return x1, y1, x2, y2
 
 
+def _scan_window(branch_mask: np.ndarray, rect: np.ndarray):
+    """Checked mask (bool) and rect, the rectangle's columns ``c0..c1-1`` clipped to the image
+    and its top row ``r0``; mask ``None`` when no scan is possible (empty image or mask, no
+    column inside)."""
+    m = np.asarray(branch_mask)
+    if m.ndim != 2:
+        raise ShapeError(f"branch_mask must be (H, W), got {m.shape}")
+    m = m.astype(bool, copy=False)
+    x1, y1, x2, y2 = _rect(rect)
+    h, w = m.shape
+    c0, c1 = max(0, math.floor(x1)), min(w, math.ceil(x2))
+    if h == 0 or c1 <= c0 or not m.any():
+        return None, (x1, y1, x2, y2), c0, c1, 0
+    return m, (x1, y1, x2, y2), c0, c1, min(max(math.floor(y1), 0), h - 1)
+
+
 def picking_point(
     branch_mask: np.ndarray, rect: np.ndarray, max_gap_px: int | None = None
 ) -> PickingPoint:
@@ -108,16 +124,9 @@ def picking_point(
         >>> p.rule, p.xy.tolist()
         ('converged', [9.5, 9.5])
     """
-    m = np.asarray(branch_mask)
-    if m.ndim != 2:
-        raise ShapeError(f"branch_mask must be (H, W), got {m.shape}")
-    m = m.astype(bool, copy=False)
-    x1, y1, x2, y2 = _rect(rect)
-    h, w = m.shape
-    c0, c1 = max(0, math.floor(x1)), min(w, math.ceil(x2))
-    if h == 0 or c1 <= c0 or not m.any():
+    m, (x1, y1, x2, y2), c0, c1, r0 = _scan_window(branch_mask, rect)
+    if m is None:
         return PickingPoint(None, "none")
-    r0 = min(max(math.floor(y1), 0), h - 1)
     sub = m[: r0 + 1, c0:c1]  # rows 0..r0 of the rectangle's columns
     if not sub.any():
         return PickingPoint(None, "none")
@@ -214,16 +223,9 @@ def tracked_picking_point(
         >>> p.rule, p.xy.tolist()
         ('converged', [15.5, 11.5])
     """
-    m = np.asarray(branch_mask)
-    if m.ndim != 2:
-        raise ShapeError(f"branch_mask must be (H, W), got {m.shape}")
-    m = m.astype(bool, copy=False)
-    x1, y1, x2, y2 = _rect(rect)
-    h, w = m.shape
-    c0, c1 = max(0, math.floor(x1)), min(w, math.ceil(x2))
-    if h == 0 or c1 <= c0 or not m.any():
+    m, (x1, y1, x2, y2), c0, c1, r0 = _scan_window(branch_mask, rect)
+    if m is None:
         return PickingPoint(None, "none")
-    r0 = min(max(math.floor(y1), 0), h - 1)
     scan: list[tuple[int, list[tuple[int, int]]]] = []
     tracked: list[tuple[int, int]] | None = None
     last = r0
