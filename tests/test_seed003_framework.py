@@ -158,3 +158,35 @@ def test_truth_segmenter_returns_each_frames_own_mask_and_refuses_strangers():
     assert seg.predict(a.color).sum() == 80 * 240 and seg.predict(b.color).sum() == 0
     with pytest.raises(ConfigError, match="not in the dataset"):
         seg.predict(np.full((80, 240, 3), 9, np.uint8))
+
+
+def test_scoring_reads_the_mask_the_method_used_without_segmenting_again():
+    from pickpoint.eval.seed003_framework import RecordingSegmenter, score_scm_frames
+
+    class Seg:
+        names, num_classes, calls = ("background", "branch"), 2, 0
+
+        def predict(self, rgb):
+            Seg.calls += 1
+            m = np.zeros(rgb.shape[:2], np.uint8)
+            m[:, 5:10] = 1
+            return m
+
+    class Perceive:  # the driver: the method segments once per frame
+        names = {0: "lychee", 1: "lychee_cluster"}
+        method = SimpleNamespace(segmenter=Seg())
+
+        def __call__(self, frame, frame_id):
+            self.method.segmenter.predict(frame.color)
+            return fake_result()
+
+    gt = np.zeros((80, 240), np.uint8)
+    gt[:, :10] = 1
+    f = frame(gt)
+    f.depth_mm = np.full((80, 240), 500, np.uint16)
+    p = Perceive()
+    score, _ = score_scm_frames(p, [f, f], progress=False)
+    assert Seg.calls == 2 and isinstance(p.method.segmenter, RecordingSegmenter)
+    assert p.method.segmenter.names == ("background", "branch")
+    assert score.to_dict()["segmentation"]["iou"][1] == pytest.approx(0.5)
+    assert RecordingSegmenter.install(p) is p.method.segmenter  # not wrapped twice

@@ -202,7 +202,12 @@ def run_lychee_demo(
     from pickpoint.data.lychee_task import LycheeGenerator, branch_mask, lychee_gt, lychee_targets
     from pickpoint.data.synth import SynthParams
     from pickpoint.data.synth.lychee_scene import LYCHEE_PARAMS
-    from pickpoint.eval.seed003_framework import LycheeImage, SCMScore, score_frame
+    from pickpoint.eval.seed003_framework import (
+        LycheeImage,
+        RecordingSegmenter,
+        SCMScore,
+        score_frame,
+    )
     from pickpoint.pipeline import HarvestPerception, PerceptionConfig
     from pickpoint.pipeline.methods.scm import WORKING_DISTANCE_MM
 
@@ -210,13 +215,13 @@ def run_lychee_demo(
     near, far = WORKING_DISTANCE_MM
     perceive = HarvestPerception(model, config=PerceptionConfig(method="scm", near_mm=near,
                                                                  far_mm=far))  # fmt: skip
-    seg = perceive.method.segmenter
+    seg = RecordingSegmenter.install(perceive)  # scores the mask the method used
     total, results, lines = SCMScore(), [], []
     for synth, res in _perceive_scenes(Path(out_dir), perceive, n_frames, seed, gen):
         truth = lychee_gt(lychee_targets(synth))
         img = LycheeImage(synth.frame_id, synth.color, synth.depth_mm, None, truth,
                           branch_mask(synth))  # fmt: skip
-        pred_mask = None if seg is None else seg.predict(synth.color)
+        pred_mask = None if seg is None else seg.last
         one = SCMScore()
         for s in (one, total):
             score_frame(s, res, img, pred_mask)

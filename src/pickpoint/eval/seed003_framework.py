@@ -44,9 +44,9 @@ from pickpoint.eval.instances import Instances
 from pickpoint.eval.matching import match_instances
 from pickpoint.eval.segmentation import clustering_ari, segmentation_iou
 
-__all__ = ["CUT_TOLERANCE_PX", "FRAMEWORK_ROWS", "LycheeImage", "SCMScore", "TruthSegmenter",
-           "load_lychee_images", "run_framework", "run_framework_command",
-           "score_scm_frames"]  # fmt: skip
+__all__ = ["CUT_TOLERANCE_PX", "FRAMEWORK_ROWS", "LycheeImage", "RecordingSegmenter",
+           "SCMScore", "TruthSegmenter", "load_lychee_images", "run_framework",
+           "run_framework_command", "score_scm_frames"]  # fmt: skip
 
 #: The bar's tolerance on the cut point, pixels at the frame's resolution (640 x 480 here).
 CUT_TOLERANCE_PX = 10.0
@@ -241,19 +241,46 @@ class TruthSegmenter:
         return mask
 
 
-def score_scm_frames(perceive: Any, frames: list[LycheeImage], segmenter: Any = None,
+class RecordingSegmenter:
+    """Wraps the ``scm`` method's segmenter and keeps the class mask of its last ``predict``,
+    so that scoring reads the mask the method used instead of segmenting the frame again."""
+
+    def __init__(self, segmenter: Any) -> None:
+        self.segmenter, self.last = segmenter, None
+
+    def __getattr__(self, name: str) -> Any:  # names, num_classes, ...
+        return getattr(self.segmenter, name)
+
+    def predict(self, color_rgb: np.ndarray) -> np.ndarray:
+        self.last = np.asarray(self.segmenter.predict(color_rgb))
+        return self.last
+
+    @classmethod
+    def install(cls, perceive: Any) -> RecordingSegmenter | None:
+        """Wrap ``perceive.method``'s segmenter in place; ``None`` when it has none."""
+        seg = perceive.method.segmenter
+        if seg is None:
+            return None
+        rec = seg if isinstance(seg, cls) else cls(seg)
+        perceive.method.segmenter = rec
+        return rec
+
+
+def score_scm_frames(perceive: Any, frames: list[LycheeImage],
                      progress: bool = True) -> tuple[SCMScore, list[Any]]:  # fmt: skip
-    """Run ``perceive`` (a ``scm`` HarvestPerception) on every frame and score it; the branch
-    masks for mIoU come from ``segmenter.predict`` (None: segmentation not scored)."""
+    """Run ``perceive`` (a ``scm`` HarvestPerception) on every frame and score it; mIoU is
+    scored on the masks its segmenter produced (none: segmentation not scored)."""
     from pickpoint.progress import progress as bar
     from pickpoint.rgbd import RGBDFrame
 
     score, results = SCMScore(), []
     fruit_class = next((k for k, v in perceive.names.items() if v == "lychee"), 0)
+    seg = RecordingSegmenter.install(perceive)
     for f in bar(frames, desc="scm eval", enabled=progress):
+        if seg is not None:
+            seg.last = None
         res = perceive(RGBDFrame(f.color, f.depth_mm, f.rig, frame_id=f.frame_id), f.frame_id)
-        pred_mask = None if segmenter is None else np.asarray(segmenter.predict(f.color))
-        score_frame(score, res, f, pred_mask, fruit_class)
+        score_frame(score, res, f, None if seg is None else seg.last, fruit_class)
         results.append(res)
     return score, results
 
@@ -298,7 +325,7 @@ def run_framework(data: str | Path, model: str, branch_model: str | None, out: s
     perceive = HarvestPerception(model, frames[0].rig, config=cfg)
     if seg is not None:
         perceive.method.segmenter = seg
-    score, _ = score_scm_frames(perceive, frames, seg)
+    score, _ = score_scm_frames(perceive, frames)
     rec = score.to_dict()
     rec.update({"split": split, "model": Path(model).name,
                 "branch_model": Path(branch_model).name if branch_model else None})  # fmt: skip
