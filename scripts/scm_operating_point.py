@@ -44,7 +44,7 @@ def main() -> None:
     from pickpoint.eval.instances import Instances
     from pickpoint.eval.matching import match_instances
     from pickpoint.eval.seed003_framework import load_lychee_images
-    from pickpoint.eval.seed003_grouping import run_grouping_study
+    from pickpoint.eval.seed003_grouping import labelled_fruits, run_grouping_study
     from pickpoint.models import PickpointYOLO
     from pickpoint.models.checkpoints import store_method_options
 
@@ -60,8 +60,7 @@ def main() -> None:
     for mc in MIN_CONF:
         tp = n_pred = n_true = 0
         for f, (boxes, conf) in zip(frames, dets, strict=True):
-            gt = np.array([x["box"] for x in f.truth["fruits"] if x["labelled"] and x["box"]],
-                          float).reshape(-1, 4)  # fmt: skip
+            gt = labelled_fruits(f.truth, f.frame_id, f.frame_id).boxes
             b = boxes[conf >= mc]
             m = match_instances(Instances(b, np.zeros(len(b), np.int64)),
                                 Instances(gt, np.zeros(len(gt), np.int64)), 0.5)  # fmt: skip

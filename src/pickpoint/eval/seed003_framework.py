@@ -42,6 +42,7 @@ import numpy as np
 from pickpoint.errors import ConfigError, FileFormatError
 from pickpoint.eval.instances import Instances
 from pickpoint.eval.matching import match_instances
+from pickpoint.eval.seed003_grouping import labelled_fruits
 from pickpoint.eval.segmentation import clustering_ari, segmentation_iou
 
 __all__ = ["CUT_TOLERANCE_PX", "FRAMEWORK_ROWS", "LycheeImage", "RecordingSegmenter",
@@ -159,18 +160,12 @@ class SCMScore:
         }  # fmt: skip
 
 
-def _truth_fruits(truth: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    fruits = [f for f in truth.get("fruits", []) if f.get("labelled") and f.get("box")]
-    boxes = np.array([f["box"] for f in fruits], float).reshape(-1, 4)
-    return boxes, np.array([f["cluster"] for f in fruits], np.int64), np.array(
-        [f["id"] for f in fruits], np.int64)  # fmt: skip
-
-
 def score_frame(score: SCMScore, result: Any, frame: LycheeImage, pred_mask: np.ndarray | None,
                 fruit_class: int = 0) -> None:  # fmt: skip
     """Add one frame's result (a ``scm`` :class:`~pickpoint.pipeline.HarvestResult`) to
     ``score``. ``pred_mask``: the segmenter's (H, W) class mask of the frame, or None."""
-    gt_boxes, gt_cluster, _ = _truth_fruits(frame.truth)
+    truth = labelled_fruits(frame.truth, frame.frame_id, frame.frame_id)
+    gt_boxes, gt_cluster = truth.boxes, truth.clusters
     cls = np.asarray(result.class_id)
     fruit = np.flatnonzero(cls == fruit_class)
     cl_rows = np.flatnonzero(cls != fruit_class)

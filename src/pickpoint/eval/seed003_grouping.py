@@ -40,6 +40,7 @@ from pickpoint.eval.segmentation import clustering_ari
 from pickpoint.pipeline.methods.scm_grouping import INITS, effective_k, group_fruits
 
 __all__ = [
+    "labelled_fruits",
     "BANDWIDTHS_M",
     "BANDWIDTHS_PX",
     "KS",
@@ -83,7 +84,13 @@ def _fruits(path: Path) -> LycheeFrame:
         raise FileFormatError(f"{path}: cannot read the frame's labels ({exc})") from None
     except ValueError as exc:
         raise FileFormatError(f"{path}: not valid JSON ({exc})") from None
-    fruits = (doc.get("lychee") or {}).get("fruits") if isinstance(doc, dict) else None
+    return labelled_fruits(doc.get("lychee") if isinstance(doc, dict) else None, path.stem, path)
+
+
+def labelled_fruits(lychee: Any, frame_id: str, path: Any) -> LycheeFrame:
+    """The labelled fruits of a frame's ``"lychee"`` ground-truth object (docs/data.md);
+    errors name ``path`` and the fruit."""
+    fruits = lychee.get("fruits") if isinstance(lychee, dict) else None
     if not isinstance(fruits, list):
         raise FileFormatError(f"{path}: expected a 'lychee': {{'fruits': [...]}} block")
     boxes, xyz, cl = [], [], []
@@ -105,7 +112,7 @@ def _fruits(path: Path) -> LycheeFrame:
         boxes.append(box)
         xyz.append(p)
         cl.append(c)
-    return LycheeFrame(path.stem, np.asarray(boxes, np.float64).reshape(-1, 4),
+    return LycheeFrame(frame_id, np.asarray(boxes, np.float64).reshape(-1, 4),
                        np.asarray(xyz, np.float64).reshape(-1, 3),
                        np.asarray(cl, np.int64))  # fmt: skip
 
