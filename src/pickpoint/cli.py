@@ -43,6 +43,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pickpoint.models.commands",
     "pickpoint.models.seg_commands",
     "pickpoint.data.commands",
+    "pickpoint.robot.commands",
 )
 
 #: Environment variable that, set to anything but ``""``/``0``, acts like ``--debug``.

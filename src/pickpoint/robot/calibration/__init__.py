@@ -1,0 +1,1 @@
+"""Eye-in-hand camera calibration: circle board, intrinsics, hand-eye (seed 002 §2.3)."""
