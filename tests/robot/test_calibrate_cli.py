@@ -67,6 +67,20 @@ def test_hand_eye_command_recovers_the_truth(recording, tmp_path, capsys):
     assert "chosen" in capsys.readouterr().out
 
 
+def test_without_a_rig_the_intrinsics_come_from_the_same_images(recording, tmp_path):
+    code = main(["calibrate", "hand-eye", "--images", str(recording / "images"), "--poses",
+                 str(recording / "poses.csv"), "--out", str(tmp_path / "he")])  # fmt: skip
+    assert code == 0
+    from pickpoint.rgbd.camera import CameraRig
+
+    fx_true = _truth(recording)["intrinsics"]["fx"]
+    fx = CameraRig.load(tmp_path / "he" / "intrinsics" / "rig.yaml").color.fx
+    assert abs(fx - fx_true) / fx_true < 0.005
+    X = load_hand_eye(tmp_path / "he" / "hand_eye.yaml", key="T_gripper_camera")
+    rot, trans = compare_transforms(X, np.array(_truth(recording)["T_gripper_camera"]))
+    assert rot <= 0.3 and trans <= 2.0
+
+
 def test_one_method_and_an_unknown_one(recording, tmp_path, capsys):
     assert _hand_eye(recording, tmp_path / "p", "--method", "park") == 0
     assert json.loads((tmp_path / "p" / "report.json").read_text())["best_method"] == "park"

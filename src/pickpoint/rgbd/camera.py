@@ -153,11 +153,16 @@ class Intrinsics:
             * pickpoint: ``fx, fy, cx, cy, width, height[, distortion]``;
             * ROS 1/2 ``sensor_msgs/CameraInfo``: ``K``/``k`` (9, row-major), ``width``,
               ``height``, ``D``/``d``;
-            * RealSense ``rs2_intrinsics``: ``fx, fy, ppx, ppy, width, height[, coeffs]``.
+            * RealSense ``rs2_intrinsics``: ``fx, fy, ppx, ppy, width, height[, coeffs]``;
+            * ROS ``camera_calibration_parsers`` YAML (:mod:`pickpoint.rgbd.camera_info_yaml`).
         """
         if not isinstance(data, dict):
             raise CalibrationError(f"intrinsics must be a mapping, got {type(data).__name__}")
         try:
+            if "camera_matrix" in data:  # ROS camera_calibration_parsers YAML (ost.yaml)
+                from pickpoint.rgbd.camera_info_yaml import read_ros_camera_info
+
+                return read_ros_camera_info(data)
             if "K" in data or "k" in data:
                 return cls.from_ros_camera_info(data)
             if "ppx" in data:

@@ -102,9 +102,20 @@ def _cmd_hand_eye(args: argparse.Namespace) -> int:
     from pickpoint.robot.calibration.hand_eye_run import run_hand_eye
 
     methods = _methods(args.method)
-    run = run_hand_eye(
-        args.images, args.poses, _intrinsics(args.rig), _board(args), args.out, methods
-    )
+    board = _board(args)
+    if args.rig:
+        intrinsics = _intrinsics(args.rig)
+    else:  # seed 002 §2.3: intrinsics and extrinsics from the same ~30 images
+        from pickpoint.robot.calibration.intrinsics import run_intrinsics
+
+        calib = run_intrinsics(args.images, board, Path(args.out) / "intrinsics")
+        intrinsics = calib.intrinsics
+        print(
+            f"intrinsics from the same images: fx {intrinsics.fx:.2f} fy {intrinsics.fy:.2f} "
+            f"cx {intrinsics.cx:.2f} cy {intrinsics.cy:.2f} px, RMS {calib.rms_px:.3f} px "
+            f"(wrote {Path(args.out) / 'intrinsics' / 'rig.yaml'})"
+        )
+    run = run_hand_eye(args.images, args.poses, intrinsics, board, args.out, methods)
     for m, r in run.results.items():
         rms = run.reprojection[m].get("rms_px", float("nan"))
         mark = "  <- chosen" if m == run.best else ""
@@ -261,7 +272,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _board_arg(p)
     p.add_argument("--images", required=True, help="folder of board images (stems = pose names)")
     p.add_argument("--poses", required=True, help="robot poses CSV/JSON/YAML (docs/hand-eye.md)")
-    p.add_argument("--rig", required=True, help="rig.yaml from `pickpoint calibrate intrinsics`")
+    p.add_argument(
+        "--rig",
+        help="rig.yaml from `pickpoint calibrate intrinsics`; without it the "
+        "intrinsics are calibrated from the same images first (seed 002 §2.3)",
+    )
     p.add_argument("--out", required=True, help="run folder for hand_eye.yaml and the report")
     p.add_argument(
         "--method",

@@ -56,10 +56,11 @@ def _int_field(name: str, value: Any, minimum: int) -> int:
 
 
 def _float_field(name: str, value: Any, low: float, high: float, low_inclusive: bool) -> float:
-    ok_type = isinstance(value, int | float | np.integer | np.floating) and not isinstance(
-        value, bool
-    )
-    number = float(value) if ok_type else math.nan
+    """``value`` as a float in range; numeric text counts (PyYAML reads ``15e-3`` as text)."""
+    try:
+        number = math.nan if isinstance(value, bool) else float(value)
+    except (TypeError, ValueError):
+        number = math.nan
     ok = math.isfinite(number) and (number >= low if low_inclusive else number > low)
     if not ok or number > high:
         low_txt = f">= {low:g}" if low_inclusive else f"> {low:g}"
@@ -241,8 +242,11 @@ _YAML_HEADER = """\
 # margin_m: white border around the outermost circle edges. All lengths in metres.
 """
 
-#: The default board: OpenCV's 4 x 11 asymmetric grid, 15 mm row pitch (30 mm between centres
-#: in a row), 7.5 mm circles, 10 mm white margin; printed size 130.0 x 167.5 mm (fits A4).
+#: The default board: OpenCV's 4 x 11 asymmetric grid with a 15 mm row pitch (30 mm between
+#: centres in a row, 21.2 mm between diagonal neighbours), 7.5 mm circles and a 10 mm white
+#: margin: printed 132.5 x 177.5 mm, on A4 with room to spare. A 640 x 480 camera of
+#: fx = 615 px sees it whole at any roll from 0.3 m (its 221 mm diagonal in a 234 mm high
+#: view), and its circles are still about 7.7 px wide at 0.6 m.
 DEFAULT_BOARD = CircleBoard(rows=11, cols=4, spacing_m=0.015, diameter_m=0.0075)
 
 
@@ -279,7 +283,7 @@ def board_image(
     Example:
         >>> img = board_image(DEFAULT_BOARD, 2000.0)
         >>> img.shape, img.dtype.name
-        ((335, 260), 'uint8')
+        ((355, 265), 'uint8')
     """
     img = board_coverage(board, px_per_m)
     return np.round(paper + (ink - paper) * img).astype(np.uint8)

@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 
 from pickpoint.errors import ConfigError
-from pickpoint.files import mark_incomplete
+from pickpoint.files import INCOMPLETE_MARKER, mark_incomplete
 from pickpoint.rgbd.camera import Intrinsics
 from pickpoint.rgbd.transforms import check_rigid_transform
 from pickpoint.robot.calibration.board import CircleBoard, artwork_layout, board_coverage
@@ -123,13 +123,16 @@ def sample_camera_poses(
 ) -> list[np.ndarray]:
     """``n`` camera poses around ``board`` as an arm would take them, whole board in view.
 
-    Each pose: a camera-to-aim-point distance ``d`` and a tilt of the viewing ray away from
-    the board normal, both uniform in their ranges; a heading around the normal, uniform in
-    [0°, 360°); a roll about the optical axis, uniform in ``roll_deg`` (0 = board rows along
-    image x); an aim point uniform within the middle half of the pattern; and a pixel,
-    uniform over the image, where the aim point is seen (the camera is turned to put it
-    there). Poses whose board outline (printed edge, through the lens distortion) leaves the
-    image by ``border_px`` are drawn again.
+    Each pose: an aim point on the pattern and a pixel where the camera sees it; a distance
+    from the camera to the aim point and a tilt of that viewing ray away from the board normal,
+    uniform in their ranges; a heading around the normal, uniform in [0°, 360°); a roll about
+    the optical axis, uniform in ``roll_deg`` (0 = board rows along image x). The pixels visit
+    the 3 x 3 cells of the image in a shuffled cycle, uniform within a cell; in a corner cell
+    the pixel is in the cell's outer quarter and the aim point is a corner of the pattern, so
+    that the corners of the image, where distortion is largest, are covered. Elsewhere the
+    aim point is uniform over the pattern. The camera is turned to put the aim point on its
+    pixel. Poses whose board outline (printed edge, through the lens distortion) comes
+    closer than ``border_px`` to the image border are drawn again.
 
     Args:
         board: the board.
@@ -204,7 +207,7 @@ def sample_camera_poses(
     return poses
 
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=2)  # 44 MB per 640x480 camera at s = 3
 def _pixel_rays(intrinsics: Intrinsics, supersample: int) -> np.ndarray:
     """(H*s, W*s, 2) float64 undistorted normalised coordinates of every sub-pixel centre.
 
@@ -218,12 +221,14 @@ def _pixel_rays(intrinsics: Intrinsics, supersample: int) -> np.ndarray:
     uu, vv = np.meshgrid(us, vs)
     pix = np.stack([uu, vv], -1).reshape(-1, 1, 2)
     K, dist = intrinsics.K, np.array(intrinsics.distortion, dtype=np.float64)
+    grid = np.arange(len(pix)).reshape(h * s, w * s)
+    check = np.concatenate([grid[0], grid[-1], grid[:, 0], grid[:, -1], grid[::7, ::7].ravel()])
     for iterations in (10, 60):  # mild lenses converge to ~1e-12 px in 10 fixed-point steps
         crit = (cv2.TERM_CRITERIA_COUNT, iterations, 0.0)
         xy = cv2.undistortPointsIter(pix, K, dist, None, None, crit).reshape(-1, 2)
-        xyz = np.concatenate([xy, np.ones((len(xy), 1))], 1)
+        xyz = np.concatenate([xy[check], np.ones((len(check), 1))], 1)
         back = cv2.projectPoints(xyz, np.zeros(3), np.zeros(3), K, dist)[0].reshape(-1, 2)
-        err = float(np.max(np.abs(back - pix.reshape(-1, 2))))
+        err = float(np.max(np.abs(back - pix[check, 0])))  # the border and every 7th sub-pixel
         if err <= 1e-6:
             break
     if err > 1e-3:
@@ -238,7 +243,8 @@ def _pixel_rays(intrinsics: Intrinsics, supersample: int) -> np.ndarray:
 
 def _clutter(w: int, h: int, rng: np.random.Generator) -> np.ndarray:
     """(H, W, 3) float RGB 0..1 background: smooth colour field, rectangles and bars."""
-    field = rng.uniform(0.15, 0.75, size=(5, 7, 3)).astype(np.float32)
+    grey = rng.uniform(0.2, 0.7, size=(5, 7, 1))
+    field = (grey + rng.uniform(-0.12, 0.12, size=(5, 7, 3))).astype(np.float32)
     bg = cv2.resize(field, (w, h), interpolation=cv2.INTER_CUBIC)
     for _ in range(int(rng.integers(4, 9))):
         colour = tuple(float(c) for c in rng.uniform(0.05, 0.9, 3))
@@ -282,13 +288,15 @@ def render_view(
     rng = np.random.default_rng(0) if rng is None else rng
     if isinstance(supersample, bool) or not isinstance(supersample, int) or supersample < 1:
         raise ConfigError(f"supersample must be an integer >= 1, got {supersample!r}")
-    for name, value in (
-        ("noise_sigma", noise_sigma),
-        ("blur_sigma_px", blur_sigma_px),
-        ("light_gradient", light_gradient),
+    for name, value, high in (
+        ("noise_sigma", noise_sigma, 64.0),
+        ("blur_sigma_px", blur_sigma_px, 20.0),
+        ("light_gradient", light_gradient, 0.9),
+        ("brightness", brightness, 4.0),
     ):
-        if not (math.isfinite(value) and 0.0 <= value <= (1.0 if name == "light_gradient" else 50)):
-            raise ConfigError(f"{name} must be in range (>= 0), got {value!r}")
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        if not (ok and math.isfinite(value) and 0.0 <= value <= high):
+            raise ConfigError(f"{name} must be a number in [0, {high:g}], got {value!r}")
     T = check_rigid_transform(T_camera_board, "T_camera_board")
     w, h, s = intrinsics.width, intrinsics.height, supersample
     # ray of every sub-pixel -> board plane: [X, Y, 1] ~ [r1 r2 t]^-1 [x, y, 1]
@@ -297,8 +305,11 @@ def render_view(
     q = rays @ M_inv[:, :2].T + M_inv[:, 2]
     front = q[..., 2] > 1e-9
     qz = np.where(front, q[..., 2], 1.0)
-    depth_centre = float(np.linalg.norm(T[:3, 3]))
-    px_per_m = float(np.clip(1.5 * intrinsics.fx * s / depth_centre, 1000.0, 40000.0))
+    # artwork resolution: ~1.5 artwork px per sub-pixel where the board is nearest, capped so
+    # that the artwork stays under 4096 px a side
+    near = float(np.min((_board_outline(board, 2) @ T[:3, :3].T + T[:3, 3])[:, 2]))
+    cap = 4096.0 / max(board.size_m)
+    px_per_m = float(np.clip(1.5 * intrinsics.fx * s / max(near, 1e-3), min(1000.0, cap), cap))
     _, _, u0, v0 = artwork_layout(board, px_per_m)
     map_u = np.where(front, u0 + px_per_m * q[..., 0] / qz, -1e6).astype(np.float32)
     map_v = np.where(front, v0 + px_per_m * q[..., 1] / qz, -1e6).astype(np.float32)
@@ -341,7 +352,8 @@ def write_view_set(
          "render": {"seed": 0, "n": 30, "noise_sigma": 2.0, ..., "poses": {...}}}
 
     Args:
-        folder: output folder (created; existing views of the same names are overwritten).
+        folder: output folder (created; views of the same names are overwritten, other files
+            in ``images/`` are refused so that a set never mixes two runs).
         board, intrinsics: the truth.
         n: number of views; seed: seeds the one ``numpy`` generator (same seed, same bytes).
         pose_kw: keyword arguments of :func:`sample_camera_poses` (distance_m, tilt_deg, ...).
@@ -352,6 +364,15 @@ def write_view_set(
     """
     folder = Path(folder)
     pose_kw = dict(pose_kw or {})
+    names = [f"view_{i:03d}.png" for i in range(n)] if isinstance(n, int) else []
+    if (folder / "images").is_dir():
+        extra = sorted({p.name for p in (folder / "images").iterdir()} - set(names))
+        if extra:
+            shown = ", ".join(extra[:3]) + (", ..." if len(extra) > 3 else "")
+            raise ConfigError(
+                f"{folder / 'images'} already holds {len(extra)} other files ({shown}); write "
+                "the view set into a new folder"
+            )
     mark_incomplete(folder, f"pickpoint synthetic board views, seed {seed}")
     rng = np.random.default_rng(seed)
     poses = sample_camera_poses(board, n, rng, intrinsics=intrinsics, **pose_kw)
@@ -367,5 +388,5 @@ def write_view_set(
     render = {"seed": seed, "n": n, **defaults, **render_kw, "poses": pose_kw}
     truth = {"intrinsics": intrinsics.to_dict(), "views": views, "render": render}
     (folder / "truth.json").write_text(json.dumps(truth, indent=2) + "\n", encoding="utf-8")
-    (folder / ".pickpoint-incomplete").unlink()
+    (folder / INCOMPLETE_MARKER).unlink()
     return folder

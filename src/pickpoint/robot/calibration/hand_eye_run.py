@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from pickpoint.errors import CalibrationError, FileFormatError
+from pickpoint.errors import CalibrationError
 from pickpoint.rgbd.camera import Intrinsics
 from pickpoint.robot.calibration.board import CircleBoard
 from pickpoint.robot.calibration.hand_eye import (
@@ -40,55 +40,16 @@ from pickpoint.robot.calibration.hand_eye import (
     solve_hand_eye,
 )
 from pickpoint.robot.calibration.intrinsics import board_pose, detect_board
+from pickpoint.robot.calibration.intrinsics_report import read_images
 from pickpoint.robot.calibration.poses import match_poses, read_poses
 
 __all__ = [
-    "IMAGE_SUFFIXES",
     "HandEyeRun",
     "HandEyeView",
-    "list_images",
-    "read_calibration_images",
     "consensus_method",
     "solve_all_methods",
     "run_hand_eye",
 ]
-
-#: Image files a calibration folder may hold (others are ignored).
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
-
-
-def list_images(folder: str | Path) -> list[Path]:
-    """Calibration images of ``folder``, sorted by name.
-
-    Raises:
-        FileFormatError: the folder is missing, not a folder, or holds no image.
-    """
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise FileFormatError(f"{folder}: calibration image folder not found")
-    paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-    if not paths:
-        raise FileFormatError(
-            f"{folder}: no calibration images (expected {', '.join(IMAGE_SUFFIXES)} files)"
-        )
-    return paths
-
-
-def read_calibration_images(folder: str | Path) -> list[tuple[str, np.ndarray]]:
-    """``(stem, (H, W, 3) uint8 RGB)`` for every image of ``folder``, sorted by name.
-
-    Images are read with the bounded reader of docs/trust.md (:func:`pickpoint.rgbd.frame
-    .read_color`); a grey image is expanded to three channels.
-    """
-    import cv2
-
-    from pickpoint.rgbd.images import read_image
-
-    out = []
-    for path in list_images(folder):
-        img = read_image(path, cv2.IMREAD_COLOR, "calibration image")
-        out.append((path.stem, cv2.cvtColor(img, cv2.COLOR_BGR2RGB)))
-    return out
 
 
 @dataclass
@@ -233,7 +194,7 @@ def run_hand_eye(
             intrinsics, fewer than 3 views with the board found, degenerate motion.
     """
     methods = _check_methods(methods)
-    images = read_calibration_images(images_dir)
+    images = [(Path(name).stem, img) for name, img in read_images(images_dir)]
     poses = read_poses(poses_path)
     names = [n for n, _ in images]
     Tbg_list = match_poses(poses, names)

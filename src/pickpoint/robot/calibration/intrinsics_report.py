@@ -27,6 +27,7 @@ from pickpoint.robot.calibration.intrinsics import (
 
 __all__ = [
     "IMAGE_SUFFIXES",
+    "assess",
     "coverage_image",
     "read_images",
     "report_markdown",
@@ -39,6 +40,34 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 
 _COEFFS = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4", "tx", "ty")
 _GRID = (8, 6)  # the coverage cells, as in IntrinsicsCalibration.coverage
+
+
+def assess(calib: IntrinsicsCalibration) -> None:
+    """Fill ``calib.coverage`` (8 x 6 cells with a centre of a used view) and ``warnings``.
+
+    Warnings: coverage under 75 %, a focal length standard deviation over 0.5 %, views not used.
+    """
+    w, h = calib.image_size
+    cells = np.zeros(_GRID[::-1], bool)
+    for v in calib.used_views:
+        col = np.clip((v.centres[:, 0] * _GRID[0] / w).astype(int), 0, _GRID[0] - 1)
+        cells[np.clip((v.centres[:, 1] * _GRID[1] / h).astype(int), 0, _GRID[1] - 1), col] = True
+    calib.coverage = float(cells.mean())
+    if calib.coverage < 0.75:
+        calib.warnings.append(
+            f"the board was seen in {calib.coverage:.0%} of the image's 8x6 cells; add views with "
+            "the board near the edges and corners (distortion is extrapolated there)"
+        )
+    intr = calib.intrinsics
+    rel = max(calib.std["fx"] / intr.fx, calib.std["fy"] / intr.fy)
+    if rel > 0.005:
+        calib.warnings.append(
+            f"focal length uncertain ({rel:.2%} std); add views with more tilt and distance range"
+        )
+    if calib.rejected_views:
+        calib.warnings.append(
+            f"{len(calib.rejected_views)} of {len(calib.views)} views not used (see the table)"
+        )
 
 
 def coverage_image(calib: IntrinsicsCalibration, size: tuple[int, int] | None = None) -> np.ndarray:
