@@ -203,14 +203,14 @@ def test_simulate_writes_the_accuracy_table(tmp_path):
     rec = report.records[0]
     assert rec["intrinsics"]["fx_pct"] < 0.5 and rec["intrinsics"]["rms_px"] < 0.3
     assert rec["hand_eye_images"]["board_found"] == 8
-    for m in HAND_EYE_METHODS:
+    for m in (*HAND_EYE_METHODS, "chosen (consensus)"):
         assert rec["hand_eye_exact"][m]["rotation_deg"] < 0.5
     table = (tmp_path / "table.md").read_text()
     assert (
         "| nine-point | rotation (deg) |" in table and "hand-eye, board poses from images" in table
     )
     rows = json.loads((tmp_path / "records.json").read_text())["rows"]
-    assert len(rows) == 5 + 2 * 2 * len(HAND_EYE_METHODS) + 2
+    assert len(rows) == 5 + 2 * 2 * (len(HAND_EYE_METHODS) + 1) + 2
     assert (tmp_path / "command.txt").read_text().startswith("pickpoint calibrate simulate")
 
 

@@ -46,11 +46,15 @@ from pickpoint.robot.calibration.hand_eye import (
     compare_transforms,
     solve_hand_eye,
 )
+from pickpoint.robot.calibration.hand_eye_run import consensus_method
 from pickpoint.robot.calibration.intrinsics import board_pose, calibrate_intrinsics, detect_board
 from pickpoint.robot.calibration.nine_point import nine_point_hand_eye
 from pickpoint.robot.calibration.synthetic_poses import synthetic_nine_points
 
 __all__ = ["BARS", "SimulationReport", "run_simulation", "simulate_once"]
+
+#: Row name of the solution ``pickpoint calibrate hand-eye`` keeps (:func:`consensus_method`).
+CHOSEN = "chosen (consensus)"
 
 #: The accuracy bars this report is held to (docs/calibration.md, "Accuracy on synthetic data").
 BARS = {
@@ -72,6 +76,17 @@ def _intrinsics_errors(calib, truth) -> dict[str, float]:
         "rms_px": float(calib.rms_px),
         "views_used": len(calib.used_views),
     }
+
+
+def _all_methods(G: np.ndarray, C: np.ndarray, X: np.ndarray) -> dict[str, Any]:
+    """Errors of every OpenCV method and of the one ``calibrate hand-eye`` keeps."""
+    solutions = {m: solve_hand_eye(G, C, m).T_gripper_camera for m in HAND_EYE_METHODS}
+    solutions[CHOSEN] = solutions[consensus_method(solutions)]
+    out = {}
+    for m, T in solutions.items():
+        rot, trans = compare_transforms(T, X)
+        out[m] = {"rotation_deg": rot, "translation_mm": trans}
+    return out
 
 
 def simulate_once(
@@ -97,12 +112,7 @@ def simulate_once(
     arm = arm_views(pairs, seed + 1000, board, truth, robot_noise_mm=robot_noise_mm,
                     robot_noise_deg=robot_noise_deg, noise_sigma=noise_sigma)  # fmt: skip
     G, X = arm.T_base_gripper, arm.T_gripper_camera_true
-    exact = {}
-    for m in HAND_EYE_METHODS:
-        res = solve_hand_eye(G, arm.T_camera_board_true, m)
-        rot, trans = compare_transforms(res.T_gripper_camera, X)
-        exact[m] = {"rotation_deg": rot, "translation_mm": trans}
-    record["hand_eye_exact"] = exact
+    record["hand_eye_exact"] = _all_methods(G, arm.T_camera_board_true, X)
 
     found, Tcb = [], []
     for k, img in enumerate(arm.images):
@@ -111,10 +121,7 @@ def simulate_once(
             found.append(k)
             Tcb.append(board_pose(centres, board, calib.intrinsics))
     images_rec: dict[str, Any] = {"pairs": pairs, "board_found": len(found)}
-    for m in HAND_EYE_METHODS:
-        res = solve_hand_eye(G[found], np.stack(Tcb), m)
-        rot, trans = compare_transforms(res.T_gripper_camera, X)
-        images_rec[m] = {"rotation_deg": rot, "translation_mm": trans}
+    images_rec.update(_all_methods(G[found], np.stack(Tcb), X))
     record["hand_eye_images"] = images_rec
 
     nine = synthetic_nine_points(
@@ -166,7 +173,7 @@ class SimulationReport:
             ("hand_eye_images", "hand-eye, board poses from images"),
         ]
         for study, title in studies:
-            for m in HAND_EYE_METHODS:
+            for m in (*HAND_EYE_METHODS, CHOSEN):
                 for q, bar, label in (
                     ("rotation_deg", "rotation_deg", "rotation (deg)"),
                     ("translation_mm", "translation_mm", "translation (mm)"),
