@@ -14,7 +14,8 @@
 ``obstacles`` (seed 002 §2.2.1, docs/obstacles.md):
 
 * ``evaluate``    the obstacle monitor on generated aisle frames against exact truth;
-* ``scene``       write generated aisle frames (colour + depth + truth) to look at or replay.
+* ``scene``       write generated aisle frames (colour + depth + truth) to look at or replay;
+* ``watch``       the monitor over recorded frames (folder, ROS bag, RealSense): one decision each.
 
 Registration is cheap; OpenCV and the solvers are imported inside the handlers.
 """
@@ -201,20 +202,31 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_obstacles_evaluate(args: argparse.Namespace) -> int:
-    from pickpoint.robot.obstacles.evaluate import run_obstacle_evaluation
+    from pickpoint.robot.obstacles.runs import run_obstacle_evaluation
 
-    report = run_obstacle_evaluation(
-        args.out, n_frames=args.frames, seed=args.seed, config_path=args.config
-    )
-    print(report.summary())
+    report = run_obstacle_evaluation(args.out, args.frames, args.seed, args.config)
+    print(report.to_markdown())
+    print(f"wrote table.md and records.json to {args.out}")
     return 0
 
 
 def _cmd_obstacles_scene(args: argparse.Namespace) -> int:
-    from pickpoint.robot.obstacles.aisle_scene import write_aisle_frames
+    from pickpoint.robot.obstacles.runs import write_aisle_frames
 
-    folder = write_aisle_frames(args.out, n_frames=args.frames, seed=args.seed)
-    print(f"wrote {args.frames} aisle frames (colour, depth, truth) to {folder}")
+    folder = write_aisle_frames(args.out, args.frames, args.seed, sequence=args.sequence)
+    print(f"wrote {args.frames} aisle frames (colour, depth, truth, rig.yaml) to {folder}")
+    return 0
+
+
+def _cmd_obstacles_watch(args: argparse.Namespace) -> int:
+    from pickpoint.robot.obstacles.runs import watch
+
+    records = watch(args.source, args.out, rig=args.rig, config_path=args.config,
+                    max_frames=args.max_frames)  # fmt: skip
+    for r in records:
+        print(f"{r['frame']}: {r['command'].upper():<4} {r['reason']}")
+    if args.out:
+        print(f"wrote {len(records)} decisions to {Path(args.out) / 'decisions.jsonl'}")
     return 0
 
 
@@ -323,4 +335,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True)
     p.add_argument("--frames", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--sequence",
+        action="store_true",
+        help="one aisle driven through at 0.5 m/s, 10 frames/s (objects come closer)",
+    )
     p.set_defaults(func=_cmd_obstacles_scene)
+    p = osub.add_parser("watch", help="the monitor on recorded frames: stop / slow / go per frame")
+    p.add_argument("source", help="frames folder, ROS bag / MCAP, or realsense[:serial]")
+    p.add_argument("--rig", help="rig of the forward sensor (default: the source's own)")
+    p.add_argument("--config", help="obstacles YAML: mount, zones, thresholds (docs/obstacles.md)")
+    p.add_argument("--out", help="folder for decisions.jsonl")
+    p.add_argument("--max-frames", type=int, help="stop after this many frames")
+    p.set_defaults(func=_cmd_obstacles_watch)

@@ -29,6 +29,8 @@ __all__ = ["SUPERSAMPLE", "ToFNoise", "cast_and_shade", "tof_depth"]
 
 SUPERSAMPLE = 2
 _TEX_X0, _TEX_X1, _TEX_RES = -2.0, 18.0, 0.01  # texture coverage along the track (m, m/texel)
+_CANOPY_RES = 0.02  # canopy texels (m)
+TEXTURE_SEEDS = 8  #: scenes draw their floor/canopy texture from this many seeds (cached)
 _FAR_M = 60.0
 FLOOR, WALL, FAR = -1, -2, -3
 
@@ -52,18 +54,22 @@ class ToFNoise:
     @classmethod
     def none(cls) -> ToFNoise:
         """Exact depth (mixing at edges only) and noise-free colour."""
-        return cls(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 60.0, 60.0, 0.0)
+        return cls(sigma_rel=0.0, fly_prob=0.0, dropout=0.0, blob_dropout=0.0, dark_dropout=0.0,
+                   rail_dropout=0.0, near_m=0.0, soft_range_m=60.0, hard_range_m=60.0,
+                   colour_sigma=0.0)  # fmt: skip
 
 
 def _noise_texture(rng: np.random.Generator, shape: tuple[int, int], octaves) -> np.ndarray:
     out = np.zeros(shape, np.float32)
     for cell, amp in octaves:
         small = rng.standard_normal((max(shape[0] // cell, 2), max(shape[1] // cell, 2)))
-        out += amp * cv2.resize(small.astype(np.float32), shape[::-1], interpolation=cv2.INTER_CUBIC)
+        out += amp * cv2.resize(
+            small.astype(np.float32), shape[::-1], interpolation=cv2.INTER_CUBIC
+        )
     return out
 
 
-@functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=TEXTURE_SEEDS)
 def textures(seed: int) -> dict[str, np.ndarray]:
     """World-fixed textures of one aisle (same seed, same arrays): concrete grain ``floor``
     (y rows x x cols, ~1), canopy ``shadow`` stripes (0..1), and per wall side the leafy
@@ -75,7 +81,7 @@ def textures(seed: int) -> dict[str, np.ndarray]:
     shadow = 1.0 / (1.0 + np.exp(-4.0 * shadow))
     out = {"floor": floor, "shadow": shadow.astype(np.float32)}
     for side in ("left", "right"):
-        leaf = _noise_texture(rng, (300, nx), [(12, 1.0), (4, 0.7), (1, 0.3)])
+        leaf = _noise_texture(rng, (150, nx // 2), [(6, 1.0), (2, 0.7), (1, 0.3)])
         green = np.stack([0.25 + 0.08 * leaf, 0.45 + 0.15 * leaf, 0.18 + 0.05 * leaf], axis=-1)
         out[f"canopy_{side}"] = np.clip(green, 0.02, 1.0).astype(np.float32)
         out[f"bump_{side}"] = np.clip(0.04 + 0.03 * leaf, 0.0, 0.1).astype(np.float32)
@@ -84,12 +90,13 @@ def textures(seed: int) -> dict[str, np.ndarray]:
     return out
 
 
-def _sample(tex: np.ndarray, a: np.ndarray, b: np.ndarray, a0: float, b0: float) -> np.ndarray:
-    """Bilinear lookup of ``tex`` (rows = b, cols = a) at world coordinates (1 cm texels)."""
+def _sample(tex: np.ndarray, a: np.ndarray, b: np.ndarray, a0: float, b0: float,
+            res: float = _TEX_RES) -> np.ndarray:  # fmt: skip
+    """Bilinear lookup of ``tex`` (rows = b, cols = a) at world coordinates (``res`` m texels)."""
     with np.errstate(invalid="ignore"):
-        col = np.nan_to_num((a - a0) / _TEX_RES, posinf=0.0, neginf=0.0).astype(np.float32)
+        col = np.nan_to_num((a - a0) / res, posinf=0.0, neginf=0.0).astype(np.float32)
         col = np.mod(col, tex.shape[1] - 1, dtype=np.float32)  # wrap past the track's far end
-        row = np.nan_to_num((b - b0) / _TEX_RES, posinf=0.0, neginf=0.0).astype(np.float32)
+        row = np.nan_to_num((b - b0) / res, posinf=0.0, neginf=0.0).astype(np.float32)
     return cv2.remap(tex, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
@@ -131,8 +138,8 @@ def _background(scene, intr: Intrinsics, R: np.ndarray, o: np.ndarray) -> dict:
         left = d[1] > 0
         t_wall = np.where(left, (wy - oy) / d[1], (-wy - oy) / d[1])
         xw, zw = ox + t_wall * d[0], oz + t_wall * d[2]
-        bump = np.where(left, _sample(tex["bump_left"], xw, zw, _TEX_X0, 0.0),
-                        _sample(tex["bump_right"], xw, zw, _TEX_X0, 0.0))  # fmt: skip
+        bump = np.where(left, _sample(tex["bump_left"], xw, zw, _TEX_X0, 0.0, _CANOPY_RES),
+                        _sample(tex["bump_right"], xw, zw, _TEX_X0, 0.0, _CANOPY_RES))  # fmt: skip
         t_wall = np.where(left, (wy - bump - oy) / d[1], (-wy + bump - oy) / d[1])
         t_wall = np.where((t_wall > 0) & (oz + t_wall * d[2] <= 3.0), t_wall, np.inf)
         t_end = np.where(d[0] > 0, 25.0 / d[0], np.inf)  # greenhouse end wall, 25 m ahead
@@ -142,8 +149,9 @@ def _background(scene, intr: Intrinsics, R: np.ndarray, o: np.ndarray) -> dict:
     px, py, pz = ox + zc * d[0], oy + zc * d[1], oz + zc * d[2]
     floor, wall = surf == FLOOR, surf == WALL
     rgb = _floor_colour(scene, px, py, tex)
-    canopy = np.where(left[..., None], _sample(tex["canopy_left"], px, pz, _TEX_X0, 0.0),
-                      _sample(tex["canopy_right"], px, pz, _TEX_X0, 0.0))  # fmt: skip
+    leaf_l = _sample(tex["canopy_left"], px, pz, _TEX_X0, 0.0, _CANOPY_RES)
+    leaf_r = _sample(tex["canopy_right"], px, pz, _TEX_X0, 0.0, _CANOPY_RES)
+    canopy = np.where(left[..., None], leaf_l, leaf_r)
     rgb = np.where(floor[..., None], rgb, canopy * np.float32(scene.light_gain * 0.9))
     haze = np.asarray((0.78, 0.80, 0.76), np.float32) * np.float32(scene.light_gain)
     rgb = np.where((surf == FAR)[..., None], haze, rgb).astype(np.float32)
@@ -163,19 +171,24 @@ def _floor_colour(scene, px: np.ndarray, py: np.ndarray, tex) -> np.ndarray:
     gauge, half_w = 0.5 * scene.rail_gauge_m, 0.5 * scene.rail_width_m
     on_rail = (np.abs(np.abs(py) - gauge) <= half_w)[..., None]
     rail_col = np.asarray(scene.rail_rgb, np.float32) / 255.0
-    col = np.where(on_rail, rail_col * (0.9 + 0.1 * grain), col)
+    col = np.where(on_rail, rail_col * (0.9 + 0.1 * grain), col).astype(np.float32)
     for patch in scene.patches:
+        reach = max(patch.semi_axes) * (1.2 if patch.kind == "shadow" else 1.0)
+        near = (np.abs(px - patch.center[0]) <= reach) & (np.abs(py - patch.center[1]) <= reach)
+        if not near.any():
+            continue
         c, sn = np.cos(patch.yaw), np.sin(patch.yaw)
-        dx, dy = px - patch.center[0], py - patch.center[1]
+        dx, dy = px[near] - patch.center[0], py[near] - patch.center[1]
         a = (c * dx + sn * dy) / patch.semi_axes[0]
         b = (-sn * dx + c * dy) / patch.semi_axes[1]
         r2 = a * a + b * b
+        sub = col[near]
         if patch.kind == "mark":
-            mark = np.asarray(patch.rgb, np.float32) / 255.0 * grain
-            col = np.where((r2 <= 1.0)[..., None], mark, col)
+            mark = np.asarray(patch.rgb, np.float32) / 255.0 * grain[near]
+            col[near] = np.where((r2 <= 1.0)[:, None], mark, sub)
         else:  # soft-edged shadow: brightness x gain inside, penumbra over 40% of the radius
             w = np.clip((1.2 - np.sqrt(r2)) / 0.4, 0.0, 1.0)
-            col = col * (1.0 - w * (1.0 - patch.gain))[..., None]
+            col[near] = sub * (1.0 - w * (1.0 - patch.gain))[:, None]
     if scene.canopy_shadow > 0:
         stripes = _sample(tex["shadow"], px, py, _TEX_X0, -1.0)
         col = col * (1.0 - scene.canopy_shadow * stripes)[..., None]

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Ball", "Box", "Rod", "Primitive", "bounds", "intersect"]
+__all__ = ["Ball", "Box", "Rod", "Primitive", "bounds", "intersect", "nearest_x_in_band"]
 
 Vec3 = tuple[float, float, float]
 
@@ -68,6 +68,47 @@ def bounds(p: Primitive) -> tuple[np.ndarray, np.ndarray]:
     axis = (p1 - p0) / np.linalg.norm(p1 - p0)
     disc = p.radius * np.sqrt(np.clip(1.0 - axis**2, 0.0, 1.0))  # cap disc extent per axis
     return np.minimum(p0, p1) - disc, np.maximum(p0, p1) + disc
+
+
+def nearest_x_in_band(p: Primitive, half_width: float) -> float:
+    """Smallest x of the primitive's points with ``|y| <= half_width`` (``inf`` if none):
+    exact for balls and boxes, for rods from ~15k surface samples (error well under 1 mm)."""
+    if isinstance(p, Ball):
+        cx, cy, _ = p.center
+        off = max(abs(cy) - half_width, 0.0)
+        return cx - math.sqrt(p.radius**2 - off**2) if off < p.radius else math.inf
+    if isinstance(p, Box):
+        R = _yaw_matrix(p.yaw)[:2, :2]
+        hl, hw = 0.5 * p.size[0], 0.5 * p.size[1]
+        corners = ((hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw))
+        poly = [np.asarray(p.center[:2]) + R @ np.array(c) for c in corners]
+        for sign in (1.0, -1.0):  # clip the footprint to sign * y <= half_width
+            out = []
+            for a, b in zip(poly, poly[1:] + poly[:1], strict=True):
+                ina, inb = sign * a[1] <= half_width, sign * b[1] <= half_width
+                if ina:
+                    out.append(a)
+                if ina != inb:
+                    t = (sign * half_width - a[1]) / (b[1] - a[1])
+                    out.append(a + t * (b - a))
+            poly = out
+            if not poly:
+                return math.inf
+        return float(min(q[0] for q in poly))
+    p0, p1 = np.asarray(p.p0), np.asarray(p.p1)
+    axis = (p1 - p0) / np.linalg.norm(p1 - p0)
+    u = np.cross(axis, [0.0, 0.0, 1.0] if abs(axis[2]) < 0.9 else [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(axis, u)
+    s = np.linspace(0.0, 1.0, 200)[:, None, None]
+    th = np.linspace(0.0, 2 * np.pi, 73)[None, :, None]
+    ring = np.cos(th) * u + np.sin(th) * v
+    side = p0 + s * (p1 - p0) + p.radius * ring
+    rho = np.linspace(0.0, 1.0, 20)[:, None, None]
+    caps = np.concatenate([c + p.radius * rho * ring for c in (p0, p1)])
+    pts = np.concatenate([side.reshape(-1, 3), caps.reshape(-1, 3)])
+    inside = np.abs(pts[:, 1]) <= half_width
+    return float(pts[inside, 0].min()) if inside.any() else math.inf
 
 
 def bounding_sphere(p: Primitive) -> tuple[np.ndarray, float]:

@@ -9,14 +9,17 @@ cylinders), fallen vine strands, people-sized boxes (0.3 x 0.5 x 1.7 m), flat ma
 shadows. Depth is ray-cast analytically (``_raycast``) and passed through a ToF model
 (``_aisle_render.ToFNoise``: sigma ~ 1% of range, dropouts, flying pixels at depth edges).
 
-Truth (:class:`ObjectTruth`), per object: ``diameter_m`` = its largest horizontal dimension
-(ball/standing cylinder: diameter; box: longer footprint side; lying cylinder: length; vine:
-end-to-end horizontal extent; person: 0.5 m), ``distance_m`` = forward (x) distance of its
-nearest point from the sensor, ``in_corridor`` = any part within the corridor half-width,
+Truth (:class:`ObjectTruth`), per object: ``diameter_m`` = its maximum horizontal extent, the
+diameter of its footprint (ball/standing cylinder: diameter; box and lying cylinder: footprint
+diagonal; vine: largest distance between two of its points; person: 0.58 m); ``distance_m`` =
+forward (x) distance from the sensor of its nearest point inside the corridor (where the AGV
+would meet it; of the whole object when it is outside); ``in_corridor`` = any part within the
+corridor half-width (``corridor_overlap_m``: how far it reaches in, < 0: by how much it misses);
 ``occluded`` = fewer than half of its pixels visible, and ``expected_zone`` from
 :meth:`ObstacleConfig.zone_of` ("none" below ``min_diameter_m``, outside the corridor or beyond
-``max_range_m``). Random dropped objects are drawn either *below* 1.6 cm in every dimension
-(pebbles) or *at least* 2 cm in every dimension; the 1.6-2 cm band, where a sensor with ~2-4 mm
+``max_range_m``). Random dropped objects are drawn either with a max horizontal extent (and
+height) *below* 1.6 cm (pebbles) or *at least* 2 cm in every horizontal width and in height;
+the 1.6-2 cm band, where a sensor with ~2-4 mm
 pixels cannot tell which side of 2 cm an object is, is not drawn (docs/obstacles.md). Vines are
 1.2-2 cm thick and 0.3-0.9 m long: obstacles by their extent.
 
@@ -26,15 +29,31 @@ Randomness only through the ``numpy.random.Generator`` passed in: same seed, sam
 from __future__ import annotations
 
 import colorsys
-import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from pickpoint.rgbd.camera import Intrinsics
-from pickpoint.robot.obstacles._aisle_render import ToFNoise, cast_and_shade, tof_depth
-from pickpoint.robot.obstacles._raycast import Ball, Box, Primitive, Rod, bounds
+from pickpoint.robot.obstacles._aisle_objects import (
+    AisleObject,
+    FloorPatch,
+    box_object,
+    cylinder_object,
+    person_object,
+    random_drop,
+    random_vine,
+    rgb_tuple,
+    sphere_object,
+    vine_object,
+)
+from pickpoint.robot.obstacles._aisle_render import (
+    TEXTURE_SEEDS,
+    ToFNoise,
+    cast_and_shade,
+    tof_depth,
+)
+from pickpoint.robot.obstacles._raycast import nearest_x_in_band
 from pickpoint.robot.obstacles.config import ObstacleConfig, SensorMount, tof30_intrinsics
 
 __all__ = ["AisleObject", "AisleScene", "AisleTruth", "FloorPatch", "ObjectTruth", "ToFNoise",
@@ -42,37 +61,6 @@ __all__ = ["AisleObject", "AisleScene", "AisleTruth", "FloorPatch", "ObjectTruth
            "render_scene", "sphere_object", "vine_object"]  # fmt: skip
 
 OCCLUDED_BELOW = 0.5  #: visible fraction under which an object counts as occluded
-
-
-@dataclass(frozen=True)
-class AisleObject:
-    """One object on the floor: ``kind``, its primitives (world frame, metres), colour (RGB
-    uint8), truth size ``diameter_m`` and ToF reflectivity ``ir_albedo`` (< 0.15: dark, drops
-    out)."""
-
-    kind: str
-    parts: tuple[Primitive, ...]
-    rgb: tuple[int, int, int]
-    diameter_m: float
-    ir_albedo: float = 0.5
-
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Axis-aligned bounds ``(lo (3,), hi (3,))`` of the whole object."""
-        los, his = zip(*(bounds(p) for p in self.parts), strict=True)
-        return np.min(los, axis=0), np.max(his, axis=0)
-
-
-@dataclass(frozen=True)
-class FloorPatch:
-    """A flat ellipse on the floor: ``kind`` "mark" (painted, colour ``rgb``) or "shadow"
-    (brightness x ``gain``); centre (x, y) and semi-axes in metres, ``yaw`` in rad."""
-
-    kind: str
-    center: tuple[float, float]
-    semi_axes: tuple[float, float]
-    yaw: float = 0.0
-    rgb: tuple[int, int, int] = (200, 30, 30)
-    gain: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -107,49 +95,51 @@ class AisleScene:
     ) -> AisleScene:
         """Draw an aisle: ``n_objects`` dropped objects with their nearest point at
         ``x_range`` ahead (m) and lateral offset up to 0.65 m (corridor 0.4 m + beyond), a vine
-        and a person with the given probabilities, and up to ``max_patches`` marks and shadows.
-        Objects are placed where the sensor sees their whole footprint, without overlaps."""
+        and a person (0.5-3 m ahead) with the given probabilities, and up to ``max_patches``
+        marks and shadows. Objects are placed where the sensor sees their whole footprint,
+        without overlaps (40 tries each; an object that finds no place is left out)."""
         intr = intrinsics or tof30_intrinsics()
         mount = mount or SensorMount()
         g = float(rng.uniform(115, 175))
-        floor_rgb = _rgb(np.array([g * rng.uniform(1.0, 1.06), g, g * rng.uniform(0.88, 1.0)]))
+        floor_rgb = rgb_tuple(np.array([g * rng.uniform(1.0, 1.06), g, g * rng.uniform(0.88, 1.0)]))
         placed: list[AisleObject] = []
-        wanted = [("drop", None)] * n_objects
+        wanted = ["drop"] * n_objects
         if rng.random() < vine_prob:
-            wanted.append(("vine", None))
+            wanted.append("vine")
         if rng.random() < person_prob:
-            wanted.append(("person", None))
-        for what, _ in wanted:
+            wanted.append("person")
+        for what in wanted:
             for _try in range(40):
                 x0 = float(rng.uniform(*x_range))
                 y0 = float(rng.uniform(-0.65, 0.65))
                 if what == "drop":
-                    obj = _random_drop(rng, x0, y0, floor_rgb, rng.random() < small_prob)
+                    obj = random_drop(rng, x0, y0, floor_rgb, rng.random() < small_prob)
                 elif what == "vine":
-                    obj = _random_vine(rng, x0, y0)
+                    obj = random_vine(rng, x0, y0)
                 else:
                     yaw = float(rng.uniform(-0.4, 0.4))
-                    obj = person_object(max(x0, 0.5), float(rng.uniform(-0.5, 0.5)), yaw,
-                                        _rgb(rng.uniform(20, 230, 3)))  # fmt: skip
+                    obj = person_object(min(max(x0, 0.5), 3.0), float(rng.uniform(-0.5, 0.5)), yaw,
+                                        rgb_tuple(rng.uniform(20, 230, 3)))  # fmt: skip
                 if _footprint_in_view(obj, intr, mount) and not _overlaps(obj, placed):
                     placed.append(obj)
                     break
         patches = []
         for _ in range(int(rng.integers(0, max_patches + 1))):
-            vivid = _rgb(255 * np.array(colorsys.hsv_to_rgb(rng.random(), rng.uniform(.5, 1),
-                                                            rng.uniform(.5, 1))))  # fmt: skip
+            hsv = (rng.random(), rng.uniform(0.5, 1.0), rng.uniform(0.5, 1.0))
+            vivid = rgb_tuple(255 * np.array(colorsys.hsv_to_rgb(*hsv)))
             patches.append(FloorPatch("mark", (rng.uniform(0.4, 3.4), rng.uniform(-0.6, 0.6)),
                                       (rng.uniform(0.02, 0.3), rng.uniform(0.02, 0.15)),
                                       rng.uniform(0, np.pi), vivid))  # fmt: skip
         for _ in range(int(rng.integers(0, max_patches + 1))):
-            patches.append(FloorPatch("shadow", (rng.uniform(0.4, 3.4), rng.uniform(-0.6, 0.6)),
-                                      (rng.uniform(0.1, 0.5), rng.uniform(0.05, 0.3)),
-                                      rng.uniform(0, np.pi), gain=rng.uniform(0.35, 0.7)))  # fmt: skip
+            centre = (rng.uniform(0.4, 3.4), rng.uniform(-0.6, 0.6))
+            axes = (rng.uniform(0.1, 0.5), rng.uniform(0.05, 0.3))
+            gain = rng.uniform(0.35, 0.7)
+            patches.append(FloorPatch("shadow", centre, axes, rng.uniform(0, np.pi), gain=gain))
         light = (float(rng.uniform(-0.6, 0.6)), float(rng.uniform(-0.6, 0.6)), 1.0)
         shadow = float(rng.uniform(0.0, 0.5)) if rng.random() < 0.5 else 0.0
         return cls(tuple(placed), tuple(patches), floor_rgb=floor_rgb,
                    light_gain=float(rng.uniform(0.6, 1.3)), light_dir=light, canopy_shadow=shadow,
-                   texture_seed=int(rng.integers(0, 2**31)))  # fmt: skip
+                   texture_seed=int(rng.integers(0, TEXTURE_SEEDS)))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -165,6 +155,7 @@ class ObjectTruth:
     y_min_m: float
     y_max_m: float
     in_corridor: bool
+    corridor_overlap_m: float
     pixels: int
     visible_fraction: float
     occluded: bool
@@ -191,112 +182,6 @@ class AisleTruth:
 
 
 # ---- object builders (distance = x of the nearest point, lateral = y of the centre) ----------
-def sphere_object(distance_m: float, lateral_m: float, diameter_m: float,
-                  rgb=(200, 40, 40), ir_albedo: float = 0.5) -> AisleObject:  # fmt: skip
-    """A ball resting on the floor."""
-    r = 0.5 * diameter_m
-    return AisleObject("sphere", (Ball((distance_m + r, lateral_m, r), r),), tuple(rgb),
-                       diameter_m, ir_albedo)  # fmt: skip
-
-
-def box_object(distance_m: float, lateral_m: float, size: tuple[float, float, float],
-               yaw: float = 0.0, rgb=(40, 90, 200), ir_albedo: float = 0.5,
-               kind: str = "box") -> AisleObject:  # fmt: skip
-    """A box (length along its heading, width, height) on the floor, nearest point at
-    ``distance_m``."""
-    half = np.abs(np.array([[math.cos(yaw), math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])) @ (
-        0.5 * np.asarray(size[:2])
-    )
-    centre = (distance_m + float(half[0]), lateral_m, 0.5 * size[2])
-    return AisleObject(kind, (Box(centre, tuple(size), yaw),), tuple(rgb),
-                       float(max(size[0], size[1])), ir_albedo)  # fmt: skip
-
-
-def cylinder_object(distance_m: float, lateral_m: float, diameter_m: float, length_m: float,
-                    standing: bool, yaw: float = 0.0, rgb=(220, 200, 40),
-                    ir_albedo: float = 0.5) -> AisleObject:  # fmt: skip
-    """A cylinder standing on a cap (height ``length_m``) or lying (axis at heading ``yaw``)."""
-    r = 0.5 * diameter_m
-    if standing:
-        p0, p1 = (distance_m + r, lateral_m, 0.0), (distance_m + r, lateral_m, length_m)
-        return AisleObject("cylinder", (Rod(p0, p1, r),), tuple(rgb), diameter_m, ir_albedo)
-    ax = np.array([math.cos(yaw), math.sin(yaw)]) * 0.5 * length_m
-    cx = distance_m + abs(ax[0]) + r * abs(math.sin(yaw))
-    p0 = (cx - ax[0], lateral_m - ax[1], r)
-    p1 = (cx + ax[0], lateral_m + ax[1], r)
-    return AisleObject("cylinder", (Rod(p0, p1, r),), tuple(rgb), max(diameter_m, length_m),
-                       ir_albedo)  # fmt: skip
-
-
-def vine_object(points_xy: np.ndarray, thickness_m: float, rgb=(80, 110, 45)) -> AisleObject:
-    """A strand lying on the floor through ``points_xy`` (N, 2) metres, ``thickness_m`` thick."""
-    pts = np.asarray(points_xy, dtype=np.float64)
-    r = 0.5 * thickness_m
-    parts: list[Primitive] = []
-    for a, b in zip(pts[:-1], pts[1:], strict=True):
-        parts.append(Rod((a[0], a[1], r), (b[0], b[1], r), r))
-    parts += [Ball((p[0], p[1], r), r) for p in pts[1:-1]]
-    span = max(float(np.linalg.norm(a - b)) for a in pts for b in pts) + thickness_m
-    return AisleObject("vine", tuple(parts), tuple(rgb), span, 0.5)
-
-
-def person_object(distance_m: float, lateral_m: float, yaw: float = 0.0,
-                  rgb=(60, 60, 120)) -> AisleObject:  # fmt: skip
-    """A people-sized box, 0.3 m deep x 0.5 m wide x 1.7 m tall."""
-    return box_object(distance_m, lateral_m, (0.3, 0.5, 1.7), yaw, rgb, 0.5, kind="person")
-
-
-def _rgb(values) -> tuple[int, int, int]:
-    v = np.clip(np.rint(np.asarray(values, dtype=np.float64)), 0, 255).astype(int)
-    return int(v[0]), int(v[1]), int(v[2])
-
-
-def _random_colour(rng: np.random.Generator, floor_rgb) -> tuple[tuple[int, int, int], float]:
-    u = rng.random()
-    if u < 0.25:  # floor-like: colour saliency cannot see it, depth must
-        return _rgb(np.asarray(floor_rgb) + rng.normal(0, 5, 3)), 0.45
-    if u < 0.35:  # dark: low IR return, many dropouts
-        return _rgb(np.full(3, rng.uniform(15, 45)) + rng.normal(0, 3, 3)), 0.08
-    hsv = (rng.random(), rng.uniform(0.2, 1.0), rng.uniform(0.3, 1.0))
-    return _rgb(255 * np.array(colorsys.hsv_to_rgb(*hsv))), float(rng.uniform(0.3, 0.7))
-
-
-def _random_drop(rng, x0: float, y0: float, floor_rgb, small: bool) -> AisleObject:
-    """A dropped object: ``small`` -> every dimension < 1.6 cm (0.5-1.6 cm), else every
-    dimension >= 2 cm with the largest horizontal one log-uniform in 2-40 cm."""
-    rgb, ir = _random_colour(rng, floor_rgb)
-    if small:
-        size = float(rng.uniform(0.005, 0.016))
-        lo = 0.5
-    else:
-        size = float(np.exp(rng.uniform(np.log(0.02), np.log(0.40))))
-        lo = 0.02 / size
-    frac = lambda: float(rng.uniform(max(lo, 0.5), 1.0))  # noqa: E731 - local helper
-    kind = rng.choice(["sphere", "box", "cylinder"])
-    yaw = float(rng.uniform(0, np.pi))
-    if kind == "sphere":
-        return sphere_object(x0, y0, size, rgb, ir)
-    if kind == "box":
-        return box_object(x0, y0, (size, size * frac(), size * frac()), yaw, rgb, ir)
-    if rng.random() < 0.5:  # standing: diameter = size, height in [0.5, 1] x size
-        return cylinder_object(x0, y0, size, size * frac(), True, 0.0, rgb, ir)
-    return cylinder_object(x0, y0, size * frac(), size, False, yaw, rgb, ir)
-
-
-def _random_vine(rng, x0: float, y0: float) -> AisleObject:
-    n, length = 8, float(rng.uniform(0.3, 0.9))
-    heading = float(rng.uniform(0, np.pi))
-    pts = [np.array([x0, y0])]
-    for _ in range(n):
-        heading += float(rng.normal(0, 0.3))
-        pts.append(pts[-1] + length / n * np.array([math.cos(heading), math.sin(heading)]))
-    pts_a = np.array(pts)
-    pts_a[:, 0] += x0 - pts_a[:, 0].min()  # nearest point at x0
-    mix = rng.random()
-    rgb = _rgb((1 - mix) * np.array([70, 110, 40]) + mix * np.array([115, 95, 55]))
-    return vine_object(pts_a, float(rng.uniform(0.012, 0.020)), rgb)
-
-
 def _footprint_in_view(obj: AisleObject, intr: Intrinsics, mount: SensorMount) -> bool:
     lo, hi = obj.bounds()
     corners = np.array([[x, y, 0.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])])
@@ -353,33 +238,36 @@ def render_scene(
     hits = cast["hits"]
     labels = np.full((intr.height, intr.width), -1, np.int16)
     objs = []
+    hw = cfg.corridor_half_width_m
     for k, obj in enumerate(scene.objects):
         labels[hits[..., k] >= 2] = k
         visible = int(hits[..., k].sum(dtype=np.int64))
         frac = visible / cast["alone"][k] if cast["alone"][k] else 0.0
         lo, hi = obj.bounds()
-        dist = float(lo[0] - agv_x)
-        in_corr = bool(hi[1] >= -cfg.corridor_half_width_m and lo[1] <= cfg.corridor_half_width_m)
+        in_corr = bool(hi[1] >= -hw and lo[1] <= hw)
+        near = min(nearest_x_in_band(p, hw) for p in obj.parts) if in_corr else lo[0]
+        dist = float(min(near, hi[0]) - agv_x)
         zone = "none"
         if obj.diameter_m >= cfg.min_diameter_m and in_corr:
             zone = cfg.zone_of(dist)
         objs.append((k, obj, dist, in_corr, frac, zone, lo, hi))
     truth = tuple(
         ObjectTruth(
-            k,
-            obj.kind,
-            float(obj.diameter_m),
-            float(hi[2]),
-            dist,
-            float(0.5 * (lo[1] + hi[1])),
-            float(lo[1]),
-            float(hi[1]),
-            in_corr,
-            int((labels == k).sum()),
-            float(frac),
-            frac < OCCLUDED_BELOW,
-            zone,
-        )  # fmt: skip
+            index=k,
+            kind=obj.kind,
+            diameter_m=float(obj.diameter_m),
+            height_m=float(hi[2]),
+            distance_m=dist,
+            lateral_m=float(0.5 * (lo[1] + hi[1])),
+            y_min_m=float(lo[1]),
+            y_max_m=float(hi[1]),
+            in_corridor=in_corr,
+            corridor_overlap_m=float(min(hi[1], hw) - max(lo[1], -hw)),
+            pixels=int((labels == k).sum()),
+            visible_fraction=float(frac),
+            occluded=bool(frac < OCCLUDED_BELOW),
+            expected_zone=zone,
+        )
         for k, obj, dist, in_corr, frac, zone, lo, hi in objs
     )
     n_marks = sum(p.kind == "mark" for p in scene.patches)

@@ -123,9 +123,9 @@ class ObstacleConfig:
     yellow_m: float = 2.0
     max_range_m: float = 3.0
     corridor_half_width_m: float = 0.40
-    lateral_margin_m: float = 0.25
+    lateral_margin_m: float = 0.15
     min_height_m: float = 0.006
-    colour_min_height_m: float = 0.003
+    colour_min_height_m: float = 0.004
     max_height_m: float = 2.0
     floor_tolerance_m: float = 0.02
     refine_floor: bool = True
@@ -134,7 +134,7 @@ class ObstacleConfig:
     n_floor_colours: int = 3
     depth_noise_rel: float = 0.01
     size_tolerance_px: float = 1.0
-    min_pixels: int = 3
+    min_pixels: int = 4
     min_valid_fraction: float = 0.5
     stop_release_frames: int = 5
     slow_release_frames: int = 3

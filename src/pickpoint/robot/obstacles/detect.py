@@ -17,15 +17,17 @@ Steps (docs/obstacles.md):
    floor-coloured box is still seen) **or** is colour-salient and rises ``colour_min_height_m``
    (colour lowers the height needed; alone it is never enough: a flat mark or a shadow on the
    floor stays below the height and cannot stop the robot).
-4. Clean-up (opening with a 3x3 cross, closing with a 3x3 square), connected components
-   (``cv2.connectedComponentsWithStats``), then per component, on its candidate points:
-   ``width`` across the track (trimmed lateral range + one pixel footprint), ``length`` along
-   it (trimmed forward range with the range noise removed in quadrature), ``diameter =
-   max(width, length)``, ``distance`` = forward distance of its nearest surface (median of the
-   points within 2 sigma of range noise above the 5th percentile), zone from that distance.
-   Components whose size is below ``min_diameter_m`` (with ``size_tolerance_px`` pixel
-   footprints of allowance) are ignored (seed 002 §2.2.1), as are those not reaching into the
-   corridor.
+4. Clean-up (opening with a 3x3 cross, closing with a 3x3 square), seams cut where depth
+   jumps between objects (:func:`_depth_edges`), connected components
+   (``cv2.connectedComponentsWithStats``), the silhouette completed by colour over ToF holes
+   (:func:`_with_colour_holes`, for components depth alone sees). Per component: ``width``
+   across the line of sight (widest image row of the silhouette x pixel footprint),
+   ``length`` along the track (trimmed forward range of the vertically eroded points, range
+   noise removed in quadrature), ``diameter = max(width, length)``, ``distance`` = forward
+   distance of its nearest surface inside the corridor (2nd percentile of the 5x5-smoothed
+   forward coordinate), zone from that distance. Components below ``min_diameter_m`` (with
+   ``size_tolerance_px`` pixel footprints of allowance) are ignored (seed 002 §2.2.1), as are
+   those not reaching into the corridor.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ import numpy as np
 from pickpoint.errors import DTypeError, ShapeError
 from pickpoint.rgbd.camera import Intrinsics
 from pickpoint.rgbd.geometry import point_cloud
+from pickpoint.rgbd.roi import rgb_to_lab
 from pickpoint.robot.obstacles.config import ObstacleConfig
 
 __all__ = ["Obstacle", "ObstacleDetection", "check_frame", "detect_obstacles", "fit_floor",
@@ -46,6 +49,8 @@ __all__ = ["Obstacle", "ObstacleDetection", "check_frame", "detect_obstacles", "
 
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 _SQUARE = np.ones((3, 3), np.uint8)
+_VERTICAL = np.ones((5, 1), np.uint8)
+_GROW_PX = 6  # colour completion of depth holes: at most this many pixels beyond the component
 
 
 @dataclass(frozen=True)
@@ -166,12 +171,10 @@ def fit_floor(x: np.ndarray, y: np.ndarray, z: np.ndarray, config: ObstacleConfi
 
 
 def _lab(pixels_rgb: np.ndarray) -> np.ndarray:
-    """(N, 3) uint8 RGB -> (N, 3) float32 CIE Lab (``pickpoint.rgbd.roi.rgb_to_lab`` scaling)."""
-    lab = cv2.cvtColor(pixels_rgb.reshape(-1, 1, 3), cv2.COLOR_RGB2Lab).reshape(-1, 3)
-    lab = lab.astype(np.float32)
-    lab[:, 0] *= np.float32(100.0 / 255.0)
-    lab[:, 1:] -= np.float32(128.0)
-    return lab
+    """(N, 3) uint8 RGB -> (N, 3) float32 CIE Lab (:func:`pickpoint.rgbd.roi.rgb_to_lab`)."""
+    if len(pixels_rgb) == 0:
+        return np.zeros((0, 3), np.float32)
+    return rgb_to_lab(np.ascontiguousarray(pixels_rgb).reshape(-1, 1, 3)).reshape(-1, 3)
 
 
 def floor_colours(lab: np.ndarray, k: int, iterations: int = 8) -> np.ndarray:
@@ -183,15 +186,15 @@ def floor_colours(lab: np.ndarray, k: int, iterations: int = 8) -> np.ndarray:
     if len(lab) == 0:
         return np.zeros((0, 3), np.float32)
     order = np.argsort(lab[:, 0], kind="stable")
-    centres = lab[order[((np.arange(k) + 0.5) / k * len(lab)).astype(int)]].copy()
+    centres = lab[order[((np.arange(k) + 0.5) / k * len(lab)).astype(int)]].astype(np.float64)
     for _ in range(iterations):
-        dist = ((lab[:, None, :] - centres[None]) ** 2).sum(axis=2)
+        dist = ((lab[:, None, :] - centres[None].astype(np.float32)) ** 2).sum(axis=2)
         nearest = dist.argmin(axis=1)
-        for j in range(k):
-            members = lab[nearest == j]
-            if len(members):
-                centres[j] = members.mean(axis=0)
-    return centres
+        count = np.bincount(nearest, minlength=k)
+        for c in range(3):
+            sums = np.bincount(nearest, weights=lab[:, c], minlength=k)
+            centres[:, c] = np.where(count > 0, sums / np.maximum(count, 1), centres[:, c])
+    return centres.astype(np.float32)
 
 
 def _salient(lab: np.ndarray, centres: np.ndarray, config: ObstacleConfig) -> np.ndarray:
@@ -200,6 +203,25 @@ def _salient(lab: np.ndarray, centres: np.ndarray, config: ObstacleConfig) -> np
     w = np.array([config.colour_l_weight, 1.0, 1.0], np.float32)
     dist2 = (((lab[:, None, :] - centres[None]) * w) ** 2).sum(axis=2).min(axis=1)
     return dist2 > config.colour_threshold**2
+
+
+def _depth_edges(zc: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Seams between objects at different depths (a box in front of a person): mask pixels
+    with depth whose 3x3 neighbourhood holds mask depths differing by more than 6% + 4 cm (a
+    flying pixel bridging the two surfaces is cut too). Removed before the connected
+    components so that each object keeps its own distance."""
+    z = np.nan_to_num(zc, nan=0.0).astype(np.float32)
+    has = mask & (z > 0)  # depth holes inside the mask (closed over) take no part
+    zmax = cv2.dilate(np.where(has, z, 0.0).astype(np.float32), _SQUARE)
+    zmin = cv2.erode(np.where(has, z, 1e4).astype(np.float32), _SQUARE)
+    return has & (zmax - zmin > 0.06 * zmin + 0.04)
+
+
+def _footprint(bbox, z: float, intr: Intrinsics) -> float:
+    """Metres across the line of sight spanned by one pixel column at depth ``z`` (m) at the
+    horizontal centre of ``bbox``: z cos(azimuth) / fx."""
+    u = 0.5 * (bbox[0] + bbox[2] - 1) - intr.cx
+    return z * float(np.cos(np.arctan2(u, intr.fx))) / intr.fx
 
 
 def _trimmed(values: np.ndarray, frac: float) -> tuple[float, float]:
@@ -259,7 +281,7 @@ def detect_obstacles(
         on_floor = zone & (np.abs(h) <= cfg.floor_tolerance_m)
     on_floor &= np.abs(y) <= cfg.corridor_half_width_m
     sample = np.zeros_like(on_floor)
-    sample[::3, ::3] = on_floor[::3, ::3]
+    sample[::6, ::6] = on_floor[::6, ::6]
     centres = floor_colours(_lab(color[sample]), cfg.n_floor_colours)
     salient = np.zeros(depth.shape, bool)
     if weak.any():
@@ -267,18 +289,28 @@ def detect_obstacles(
     cand = strong | (weak & salient)
     mask = cv2.morphologyEx(cand.view(np.uint8), cv2.MORPH_OPEN, _CROSS)
     mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _SQUARE)
+    mask &= ~_depth_edges(Z, mask.view(bool)).view(np.uint8)
     n, comp, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     counted, ignored = [], []
+    hh, ww = depth.shape
     for i in range(1, n):
         x0, y0, bw, bh, _area = (int(v) for v in stats[i])
-        win = (slice(y0, y0 + bh), slice(x0, x0 + bw))
-        pix = (comp[win] == i) & cand[win]
+        g = _GROW_PX
+        wy0, wx0 = max(y0 - g, 0), max(x0 - g, 0)
+        win = (slice(wy0, min(y0 + bh + g, hh)), slice(wx0, min(x0 + bw + g, ww)))
+        own = comp[win] == i
+        pix = own & cand[win]
         if int(pix.sum()) < cfg.min_pixels:
             continue
-        labels[win][comp[win] == i] = i
-        obs, inside = _measure(i, (x0, y0, x0 + bw, y0 + bh), pix, x[win], y[win], h[win],
-                               Z[win], intrinsics, salient[win], cfg)  # fmt: skip
-        footprint = float(np.median(Z[win][pix])) / intrinsics.fx
+        labels[win][own] = i
+        shape = pix
+        if int((pix & strong[win]).sum()) >= cfg.min_pixels:  # depth alone sees it standing
+            shape = _with_colour_holes(pix, depth[win] == 0, color[win], centres, cfg)
+        bbox = (x0, y0, x0 + bw, y0 + bh)
+        sal = float(_salient(_lab(color[win][pix]), centres, cfg).mean())
+        obs, inside = _measure(i, bbox, pix, shape, x[win], y[win], h[win], Z[win],
+                               intrinsics, sal, cfg)  # fmt: skip
+        footprint = _footprint(bbox, float(np.median(Z[win][pix])), intrinsics)
         big = obs.diameter_m + cfg.size_tolerance_px * footprint >= cfg.min_diameter_m
         (counted if big and inside else ignored).append(obs)
     counted.sort(key=lambda o: o.distance_m)
@@ -286,21 +318,65 @@ def detect_obstacles(
     return ObstacleDetection(tuple(counted), tuple(ignored), labels, valid_fraction, False, floor)
 
 
-def _measure(label, bbox, pix, x, y, h, zc, intr, salient, cfg) -> tuple[Obstacle, bool]:
-    """Size, distance and zone of one component from its candidate points (module docstring)."""
-    xs, ys, hs, zs = x[pix], y[pix], h[pix], zc[pix]
-    n = len(xs)
+def _with_colour_holes(pix, invalid, color, centres, cfg) -> np.ndarray:
+    """The component's silhouette completed by colour where depth has holes: colour-salient
+    pixels without a depth reading, connected to the component (geodesic growth, at most
+    ``_GROW_PX`` steps). ToF returns drop out on dark surfaces; the colour image still shows
+    them. Pixels with a depth reading are never added (a flat mark stays out), and only
+    components with ``min_pixels`` points above ``min_height_m`` are completed (not a speckle
+    of noise on a shadow with dropouts)."""
+    near = cv2.dilate(pix.view(np.uint8), _SQUARE).view(bool) & invalid
+    if not near.any():
+        return pix
+    allowed = np.zeros_like(pix)
+    allowed[invalid] = _salient(_lab(color[invalid]), centres, cfg)
+    allowed |= pix
+    grown = pix.view(np.uint8)
+    for _ in range(_GROW_PX):
+        nxt = cv2.dilate(grown, _SQUARE) & allowed.view(np.uint8)
+        if np.array_equal(nxt, grown):
+            break
+        grown = nxt
+    return grown.view(bool)
+
+
+def _measure(label, bbox, pix, shape, x, y, h, zc, intr, salient: float, cfg):
+    """Size, distance and zone of one component: ``pix`` its candidate points (with depth),
+    ``shape`` its silhouette (``pix`` plus colour-completed depth holes), both in a window
+    around ``bbox`` (the component's own box, pixels); ``salient`` the fraction of ``pix`` that
+    is colour-salient. Returns ``(Obstacle, reaches into the corridor)``."""
+    ys, hs, zs = y[pix], h[pix], zc[pix]
+    n = len(zs)
     z_med = float(np.median(zs))
-    footprint = z_med / intr.fx
-    y_lo, y_hi = _trimmed(ys, 0.02)
-    width = y_hi - y_lo + footprint
-    x_lo, x_hi = _trimmed(xs, 0.05)
+    footprint = _footprint(bbox, z_med, intr)
+    # width across the line of sight from the image: the widest row's pixel span of the
+    # silhouette (not from the points' y, which range noise and flying pixels smear sideways
+    # off-axis: y moves by tan(azimuth) x the depth error)
+    rows = shape.any(axis=1)
+    first = shape[rows].argmax(axis=1)
+    last = shape.shape[1] - 1 - shape[rows, ::-1].argmax(axis=1)
+    width = float(np.max(last - first + 1)) * footprint
     sigma = cfg.depth_noise_rel * 0.5 * z_med  # after the 3x3 median, ~half the sensor's sigma
-    length = float(np.sqrt(max((x_hi - x_lo) ** 2 - (3.29 * sigma) ** 2, 0.0)))
-    x5 = float(np.percentile(xs, 5))
-    near = xs[xs <= x5 + 4.0 * sigma]
-    distance = float(np.median(near)) if len(near) else x5
-    inside = y_lo <= cfg.corridor_half_width_m and y_hi >= -cfg.corridor_half_width_m
+    core = cv2.erode(pix.view(np.uint8), _VERTICAL, borderValue=0).view(bool)
+    length = 0.0
+    if core.sum() >= 3:  # flying pixels trail above/below an object in its own columns
+        x_lo, x_hi = _trimmed(x[core], 0.05)
+        length = float(np.sqrt(max((x_hi - x_lo) ** 2 - (3.29 * sigma) ** 2, 0.0)))
+    # nearest surface: x averaged over k x k in-component neighbours (noise / k), 2nd percentile
+    # of the points inside the corridor (the AGV meets the object where it enters the corridor)
+    k = 5 if n >= 25 else 3
+    den = cv2.blur(pix.astype(np.float32), (k, k), borderType=cv2.BORDER_CONSTANT)
+    num = cv2.blur(np.where(pix, x, 0.0).astype(np.float32), (k, k),
+                   borderType=cv2.BORDER_CONSTANT)  # fmt: skip
+    in_corr = pix & (np.abs(y) <= cfg.corridor_half_width_m)
+    n_in = int(in_corr.sum())
+    smooth = in_corr & (den >= 0.5)
+    if smooth.any():
+        xs_near = num[smooth] / den[smooth]
+    else:
+        xs_near = x[in_corr if n_in else pix]
+    distance = float(np.percentile(xs_near, 2)) if len(xs_near) >= 10 else float(xs_near.min())
+    inside = n_in >= min(3, n)
     obs = Obstacle(
         bbox=tuple(int(v) for v in bbox),
         pixels=int(n),
@@ -312,6 +388,6 @@ def _measure(label, bbox, pix, x, y, h, zc, intr, salient, cfg) -> tuple[Obstacl
         lateral_m=float(np.median(ys)),
         zone=cfg.zone_of(distance),
         label=int(label),
-        salient=float(salient[pix].mean()),
+        salient=salient,
     )
     return obs, inside

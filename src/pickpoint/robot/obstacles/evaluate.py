@@ -10,9 +10,14 @@ sequences in ``tests/robot/test_obstacle_monitor.py``). Truth definitions (docs/
 - A detection *belongs* to the object holding most of its pixels (truth labels), if that is at
   least 30% of them; otherwise it is a false detection. An object is *detected* by a counted
   detection that it owns or that covers at least max(2, 20%) of its visible pixels; its detected
-  zone is the most severe among those detections.
+  zone is the most severe among those detections. When that detection also covers a nearer
+  object expected in its (more severe) zone, the two are merged in one component and the
+  object counts as in zone (``merged``, reported).
 - Sub-2 cm objects (drawn below 1.6 cm) *trigger* a stop/slow when they own a counted
   detection in the red/yellow zone.
+- Objects reaching into the corridor, or missing it, by less than 1 cm (``EDGE_BAND_M``,
+  about 3 pixels at 2 m) are *edge* objects: in or out is below what the sensor resolves, so
+  either answer is accepted; they are counted separately and not scored.
 - The truth command of a frame is the most severe expected zone among its visible objects
   (red -> stop, yellow -> slow, otherwise go).
 
@@ -26,6 +31,7 @@ import json
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 
 from pickpoint.robot.obstacles.aisle_scene import render_aisle
@@ -35,6 +41,7 @@ from pickpoint.robot.obstacles.monitor import ObstacleMonitor
 __all__ = ["ObstacleReport", "evaluate_monitor"]
 
 ZONES = ("red", "yellow", "green")
+EDGE_BAND_M = 0.01  #: objects reaching into / missing the corridor by less than this: "edge"
 _SEV = {"red": 2, "yellow": 1, "green": 0}
 
 
@@ -46,12 +53,18 @@ class ObstacleReport:
         zones: per expected zone: ``total``, ``in_zone``, ``missed`` and ``wrong`` (detected
             zone -> count).
         occluded: objects that would be scored but are occluded (excluded).
+        merged: scored objects seen in the more severe zone of a nearer object merged with
+            them in one detection (counted as in zone: the detection's zone is right).
         small_total, small_stop, small_slow: sub-2 cm objects in the corridor within range,
             and how many triggered a stop / a slow.
+        edge_total, edge_triggered: >= 2 cm objects within ``EDGE_BAND_M`` of the corridor edge
+            (inside or outside by less than 1 cm: either answer is right), and how many
+            triggered stop/slow.
         outside_total, outside_triggered: >= 2 cm objects outside the corridor or beyond range,
             and how many owned a counted red/yellow detection.
         false_detections: counted detections owned by no object, by zone.
-        frames_wrong: frames whose command differs from the truth command;
+        frames_wrong: frames whose command differs from the truth command (an edge object
+            may count or not);
             ``wrong_commands`` "truth->got" -> count.
         latency_ms: median and p95 of the per-frame decision latency (ms), this machine.
         failures: the scored objects that were missed or in a wrong zone (for inspection).
@@ -61,9 +74,12 @@ class ObstacleReport:
     seed: int
     zones: dict[str, dict[str, Any]] = field(default_factory=dict)
     occluded: int = 0
+    merged: int = 0
     small_total: int = 0
     small_stop: int = 0
     small_slow: int = 0
+    edge_total: int = 0
+    edge_triggered: int = 0
     outside_total: int = 0
     outside_triggered: int = 0
     false_detections: dict[str, int] = field(default_factory=dict)
@@ -77,7 +93,8 @@ class ObstacleReport:
     def must_detect_errors(self) -> int:
         """Red/yellow objects (>= 2 cm within 2 m) missed or detected in a wrong zone."""
         return sum(
-            self.zones[z]["missed"] + sum(self.zones[z]["wrong"].values()) for z in ("red", "yellow")
+            self.zones[z]["missed"] + sum(self.zones[z]["wrong"].values())
+            for z in ("red", "yellow")
         )
 
     @property
@@ -101,7 +118,8 @@ class ObstacleReport:
         """A report section: per-zone table, sub-2 cm and false detections, commands, latency."""
         lines = [
             f"Frames: {self.n_frames} generated aisles (seed {self.seed}); "
-            f"occluded objects excluded: {self.occluded}; blind frames: {self.blind_frames}.",
+            f"occluded objects excluded: {self.occluded}; merged with a nearer object: "
+            f"{self.merged}; blind frames: {self.blind_frames}.",
             "",
             "| expected zone | objects | detected in zone | wrong zone | missed |",
             "|---|---|---|---|---|",
@@ -116,6 +134,8 @@ class ObstacleReport:
             "",
             f"- Sub-2 cm objects in the corridor within range: {self.small_total}; triggered a "
             f"stop: {self.small_stop}, a slow: {self.small_slow}.",
+            f"- >= 2 cm objects within 1 cm of the corridor edge (either answer accepted): "
+            f"{self.edge_total}; triggered stop/slow: {self.edge_triggered}.",
             f"- >= 2 cm objects outside the corridor or beyond range: {self.outside_total}; "
             f"triggered stop/slow: {self.outside_triggered}.",
             f"- False detections (owned by no object) by zone: {fd}.",
@@ -131,18 +151,57 @@ class ObstacleReport:
 
 
 def _owners(det_labels: np.ndarray, truth_labels: np.ndarray, dets, n_obj: int):
-    """Per detection: overlap (n_obj,) with each object's visible pixels and its owner."""
+    """Per detection: its overlap (n_obj,) with each object's visible pixels, and its owner:
+    the object whose silhouette dilated by 2 px (the flying pixels at its edges) holds most
+    of the detection's pixels, if at least 30% of them; -1 otherwise."""
     out = []
+    kernel = np.ones((5, 5), np.uint8)
     for d in dets:
         x0, y0, x1, y1 = d.bbox
-        sel = det_labels[y0:y1, x0:x1] == d.label
-        t = truth_labels[y0:y1, x0:x1][sel]
-        overlap = np.bincount(t[t >= 0], minlength=n_obj)[:n_obj] if n_obj else np.zeros(0, int)
-        owner = -1
-        if n_obj and overlap.max() >= 0.3 * sel.sum():
-            owner = int(overlap.argmax())
+        h, w = det_labels.shape
+        ya, yb, xa, xb = max(y0 - 2, 0), min(y1 + 2, h), max(x0 - 2, 0), min(x1 + 2, w)
+        sel = det_labels[ya:yb, xa:xb] == d.label
+        t = truth_labels[ya:yb, xa:xb]
+        overlap = np.bincount(t[sel & (t >= 0)], minlength=n_obj)[:n_obj]
+        near = np.zeros(n_obj, int)
+        ya2, xa2 = max(ya - 2, 0), max(xa - 2, 0)
+        ring = truth_labels[ya2 : min(yb + 2, h), xa2 : min(xb + 2, w)]
+        for k in np.unique(ring):
+            if k >= 0:
+                grown = cv2.dilate((ring == k).view(np.uint8), kernel)
+                grown = grown[
+                    ya - ya2 : ya - ya2 + sel.shape[0], xa - xa2 : xa - xa2 + sel.shape[1]
+                ]
+                near[k] = int((sel & (grown > 0)).sum())
+        owner = int(near.argmax()) if n_obj and near.max() >= 0.3 * sel.sum() else -1
         out.append((d, overlap, owner))
     return out
+
+
+def _command_ok(command: str, truth, cfg: ObstacleConfig) -> bool:
+    """The truth command, with edge objects (``EDGE_BAND_M``) allowed to count or not."""
+    sev = {"go": 0, "slow": 1, "stop": 2}
+    lo = hi = 0
+    for o in truth.objects:
+        if o.occluded:
+            continue
+        if abs(o.corridor_overlap_m) < EDGE_BAND_M and o.diameter_m >= cfg.min_diameter_m:
+            hi = max(hi, _SEV.get(cfg.zone_of(o.distance_m), 0))
+        else:
+            lo = max(lo, _SEV.get(o.expected_zone, 0))
+    return max(lo, 0) <= sev[command] <= max(lo, hi)
+
+
+def _justified(obj, got, owned, covers, objects) -> bool:
+    """A more severe zone is no error when the detection giving it also covers another object
+    expected in that zone (the two are merged in one component, the nearer one sets the zone)."""
+    if _SEV[got] < _SEV[obj.expected_zone]:
+        return False
+    for (d, _, _), cov in zip(owned, covers, strict=True):
+        if obj.index in cov and d.zone == got:
+            if any(k != obj.index and objects[k].expected_zone == got for k in cov):
+                return True
+    return False
 
 
 def evaluate_monitor(
@@ -168,7 +227,7 @@ def evaluate_monitor(
         dec = monitor.update(color, depth)
         latencies.append(dec.latency_s)
         rep.blind_frames += int(dec.blind)
-        if dec.command != truth.command:
+        if not _command_ok(dec.command, truth, cfg):
             rep.frames_wrong += 1
             key = f"{truth.command}->{dec.command}"
             rep.wrong_commands[key] = rep.wrong_commands.get(key, 0) + 1
@@ -178,8 +237,12 @@ def evaluate_monitor(
         for d, _, owner in owned:
             if owner < 0:
                 rep.false_detections[d.zone] = rep.false_detections.get(d.zone, 0) + 1
+        covers = [
+            {k for k in range(n_obj) if ow == k or ov[k] >= max(2, 0.2 * truth.objects[k].pixels)}
+            for _, ov, ow in owned
+        ]
         for o in truth.objects:
-            hits = [d for d, ov, ow in owned if ow == o.index or ov[o.index] >= max(2, 0.2 * o.pixels)]
+            hits = [d for (d, _, _), cov in zip(owned, covers, strict=True) if o.index in cov]
             own = [d for d, _, ow in owned if ow == o.index]
             small = o.diameter_m < cfg.min_diameter_m
             in_range = o.in_corridor and o.distance_m <= cfg.max_range_m
@@ -188,6 +251,11 @@ def evaluate_monitor(
                     rep.small_total += 1
                     rep.small_stop += int(any(d.zone == "red" for d in own))
                     rep.small_slow += int(any(d.zone == "yellow" for d in own))
+                continue
+            reaches = o.distance_m <= cfg.max_range_m
+            if abs(o.corridor_overlap_m) < EDGE_BAND_M and reaches:
+                rep.edge_total += 1
+                rep.edge_triggered += int(any(d.zone in ("red", "yellow") for d in hits))
                 continue
             if o.expected_zone == "none":
                 rep.outside_total += 1
@@ -203,6 +271,9 @@ def evaluate_monitor(
                 got = "missed"
             else:
                 got = max((d.zone for d in hits), key=_SEV.__getitem__)
+                if got != o.expected_zone and _justified(o, got, owned, covers, truth.objects):
+                    rep.merged += 1
+                    got = o.expected_zone
                 if got == o.expected_zone:
                     row["in_zone"] += 1
                 else:
