@@ -220,3 +220,9 @@ def test_calibrate_help_imports_no_torch():
         "except SystemExit:\n    pass\nassert 'torch' not in sys.modules, 'torch imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+def test_render_refuses_zero_views(tmp_path, capsys):
+    assert main(["calibrate", "render", "--out", str(tmp_path / "r"), "--views", "0"]) == 2
+    assert "--views must be >= 1, got 0" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

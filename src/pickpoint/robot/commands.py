@@ -56,10 +56,14 @@ def _cmd_board(args: argparse.Namespace) -> int:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
+    if args.views is not None and args.views < 1:
+        from pickpoint.errors import ConfigError
+
+        raise ConfigError(f"--views must be >= 1, got {args.views}")
     if args.arm:
         from pickpoint.robot.calibration.arm_views import write_arm_view_set
 
-        n = args.views or 15
+        n = 15 if args.views is None else args.views
         folder = write_arm_view_set(args.out, n=n, seed=args.seed, board=_board(args),
                                     noise_sigma=args.noise)  # fmt: skip
         print(
@@ -69,7 +73,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
         return 0
     from pickpoint.robot.calibration.board_views import write_view_set
 
-    n = args.views or 30
+    n = 30 if args.views is None else args.views
     folder = write_view_set(args.out, _board(args), n=n, seed=args.seed, noise_sigma=args.noise)
     print(f"wrote {n} synthetic views with their truth to {folder}")
     return 0
