@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 
@@ -37,6 +38,43 @@ def _intrinsics(path: str):
     from pickpoint.rgbd.camera import CameraRig
 
     return CameraRig.load(path).color
+
+
+def _out_folder(path: str | Path) -> Path:
+    """Check ``--out`` can be a folder before the work (minutes of solving), writing nothing."""
+    import os
+
+    from pickpoint.errors import FileFormatError
+
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise FileFormatError(f"--out {out} exists and is not a folder")
+    above = out
+    while not above.exists() and above != above.parent:
+        above = above.parent
+    if not above.is_dir():
+        raise FileFormatError(f"--out {out}: {above} is a file, so the folder cannot be made")
+    if not os.access(above, os.W_OK | os.X_OK):
+        raise FileFormatError(f"--out {out}: {above} is not writable")
+    return out
+
+
+def _write_out_file(path: Path, text: str) -> None:
+    """Write ``--out`` as a file (its folder created); an OSError becomes a FileFormatError."""
+    from pickpoint.errors import FileFormatError
+
+    if path.is_dir():
+        raise FileFormatError(f"--out {path} is a folder; expected a file name, e.g. {path}/T.yaml")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise FileFormatError(f"--out {path}: cannot write it ({exc})") from None
+
+
+def _print_warnings(warnings) -> None:
+    for w in warnings:
+        print(f"pickpoint calibrate: warning: {w}", file=sys.stderr)
 
 
 def _cmd_board(args: argparse.Namespace) -> int:
@@ -60,6 +98,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
         from pickpoint.errors import ConfigError
 
         raise ConfigError(f"--views must be >= 1, got {args.views}")
+    _out_folder(args.out)
     if args.arm:
         from pickpoint.robot.calibration.arm_views import write_arm_view_set
 
@@ -82,6 +121,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
 def _cmd_intrinsics(args: argparse.Namespace) -> int:
     from pickpoint.robot.calibration.intrinsics import run_intrinsics
 
+    _out_folder(args.out)
     calib = run_intrinsics(
         args.images,
         _board(args),
@@ -108,6 +148,7 @@ def _cmd_hand_eye(args: argparse.Namespace) -> int:
 
     methods = _methods(args.method)
     board = _board(args)
+    _out_folder(args.out)
     if args.rig:
         intrinsics = _intrinsics(args.rig)
     else:  # seed 002 §2.3: intrinsics and extrinsics from the same ~30 images
@@ -131,6 +172,7 @@ def _cmd_hand_eye(args: argparse.Namespace) -> int:
     for v in run.views:
         if not v.used:
             print(f"  skipped {v.name}: {v.reason}")
+    _print_warnings(run.result.warnings)
     print(f"wrote {Path(args.out) / 'hand_eye.yaml'} (T_gripper_camera) and the report")
     return 0
 
@@ -144,12 +186,13 @@ def _methods(text: str) -> list[str]:
 def _cmd_nine_point(args: argparse.Namespace) -> int:
     from pickpoint.robot.calibration.nine_point import nine_point_from_file
 
+    out = _out_folder(args.out)
     intr = _intrinsics(args.rig) if args.rig else None
     result = nine_point_from_file(args.points, intrinsics=intr)
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result.save(out / "hand_eye.yaml")
     (out / "report.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+    _print_warnings(result.warnings)
     print(
         f"nine-point fit: residual RMS {result.translation_rms_mm:.2f} mm over "
         f"{len(result.per_point)} points; wrote {out / 'hand_eye.yaml'} (T_gripper_camera)"
@@ -178,10 +221,12 @@ def _cmd_compose(args: argparse.Namespace) -> int:
 
         names = ", ".join(list(poses)[:10])
         raise CalibrationError(f"{args.poses}: no pose named {args.pose!r} (found {names})")
-    T = compose_base_camera(poses[args.pose], data["T_gripper_camera"])
+    T = compose_base_camera(
+        poses[args.pose], data["T_gripper_camera"], f"{args.hand_eye}: T_gripper_camera"
+    )
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(
+    _write_out_file(
+        out,
         yaml.safe_dump(
             {
                 "T_base_camera": T.tolist(),
@@ -189,7 +234,7 @@ def _cmd_compose(args: argparse.Namespace) -> int:
                 "from": {"hand_eye": str(args.hand_eye), "poses": str(args.poses)},
             },
             sort_keys=False,
-        )
+        ),
     )
     print(f"wrote {out} (T_base_camera at arm pose {args.pose!r}; pickpoint detect --hand-eye)")
     return 0
@@ -198,6 +243,7 @@ def _cmd_compose(args: argparse.Namespace) -> int:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from pickpoint.robot.calibration.simulate import run_simulation
 
+    _out_folder(args.out)
     report = run_simulation(
         args.out, seeds=args.seeds, views=args.views, pairs=args.pairs, quiet=args.quiet
     )
@@ -208,6 +254,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_obstacles_evaluate(args: argparse.Namespace) -> int:
     from pickpoint.robot.obstacles.runs import run_obstacle_evaluation
 
+    _out_folder(args.out)
     report = run_obstacle_evaluation(args.out, args.frames, args.seed, args.config)
     print(report.to_markdown())
     print(f"wrote table.md and records.json to {args.out}")
@@ -217,6 +264,7 @@ def _cmd_obstacles_evaluate(args: argparse.Namespace) -> int:
 def _cmd_obstacles_scene(args: argparse.Namespace) -> int:
     from pickpoint.robot.obstacles.runs import write_aisle_frames
 
+    _out_folder(args.out)
     folder = write_aisle_frames(args.out, args.frames, args.seed, sequence=args.sequence)
     print(f"wrote {args.frames} aisle frames (colour, depth, truth, rig.yaml) to {folder}")
     return 0
@@ -225,6 +273,8 @@ def _cmd_obstacles_scene(args: argparse.Namespace) -> int:
 def _cmd_obstacles_watch(args: argparse.Namespace) -> int:
     from pickpoint.robot.obstacles.runs import watch
 
+    if args.out:
+        _out_folder(args.out)
     records = watch(args.source, args.out, rig=args.rig, config_path=args.config,
                     max_frames=args.max_frames)  # fmt: skip
     for r in records:

@@ -45,6 +45,8 @@ __all__ = [
 _FIELDS = ("rows", "cols", "spacing_m", "diameter_m", "asymmetric", "margin_m")
 #: Largest accepted spacing (m): a larger value is almost surely millimetres.
 _MAX_SPACING_M = 0.5
+#: Fewest pixels across a printed circle: below this the artwork has grey specks, not circles.
+_MIN_PRINT_CIRCLE_PX = 4
 
 
 def _int_field(name: str, value: Any, minimum: int) -> int:
@@ -326,6 +328,13 @@ def save_printable(board: CircleBoard, path: str | Path, dpi: float = 300.0) -> 
     suffix = path.suffix.lower()
     if suffix not in (".png", ".pdf"):
         raise FileFormatError(f"{path}: printable board must end in .png or .pdf")
+    circle_px = board.diameter_m * dpi / 0.0254
+    if circle_px < _MIN_PRINT_CIRCLE_PX:
+        raise ConfigError(
+            f"board field 'diameter_m' is {board.diameter_m:g} m: {circle_px:.2f} px at {dpi:g} "
+            f"dpi, fewer than {_MIN_PRINT_CIRCLE_PX} px, so the circles would not print; check "
+            "diameter_m (metres) or raise --dpi"
+        )
     img = Image.fromarray(board_image(board, dpi / 0.0254), mode="L")
     b = board
     title = (

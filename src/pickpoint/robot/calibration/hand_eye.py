@@ -201,6 +201,12 @@ def solve_hand_eye(
     X[:3, 3] = np.asarray(t, dtype=np.float64).reshape(3)
     if not np.all(np.isfinite(X)):
         raise CalibrationError(f"cv2.calibrateHandEye ({key}) returned no solution (NaN)")
+    if np.linalg.det(X[:3, :3]) <= 0:  # no rotation fits: e.g. T_gripper_base given (inverse)
+        raise CalibrationError(
+            f"cv2.calibrateHandEye ({key}) found no rotation (its solution is a mirror): the robot "
+            "and camera motions do not fit one rigid mount; are the poses T_base_gripper (the "
+            "gripper in the base, not its inverse), and is the board fixed?"
+        )
     X[:3, :3] = Rotation.from_matrix(X[:3, :3]).as_matrix()  # re-orthonormalise (Andreff)
     return _report(X, key, G, C, labels, A, B)
 

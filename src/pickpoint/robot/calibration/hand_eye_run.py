@@ -277,14 +277,17 @@ def hand_eye_markdown(run: HandEyeRun) -> str:
     return "\n".join(lines)
 
 
-def compose_base_camera(T_base_gripper: np.ndarray, T_gripper_camera: np.ndarray) -> np.ndarray:
+def compose_base_camera(
+    T_base_gripper: np.ndarray, T_gripper_camera: np.ndarray, name: str = "T_gripper_camera"
+) -> np.ndarray:
     """``T_base_camera = T_base_gripper · T_gripper_camera`` for one arm pose (both validated).
 
     This is the fixed ``--hand-eye`` transform ``pickpoint detect`` uses for frames taken at that
-    arm pose (seed 002 §2.3-2.4: the arm stops at a viewing pose, then detects).
+    arm pose (seed 002 §2.3-2.4: the arm stops at a viewing pose, then detects). ``name`` is
+    what ``T_gripper_camera`` is called in errors (e.g. ``"hand_eye.yaml: T_gripper_camera"``).
     """
     from pickpoint.rgbd.transforms import check_rigid_transform
 
     A = check_rigid_transform(T_base_gripper, "T_base_gripper")
-    B = check_rigid_transform(T_gripper_camera, "T_gripper_camera")
+    B = check_rigid_transform(T_gripper_camera, name)
     return check_rigid_transform(A @ B, "T_base_camera")

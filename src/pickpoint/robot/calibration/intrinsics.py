@@ -349,9 +349,10 @@ def calibrate_intrinsics(
     what = f"{board.cols}x{board.rows} board"
     if len(found) < min_views:
         missing = [v.name for v in views if not v.used]
+        hint = "take more views" if found else "do rows, cols, asymmetric match the printed board?"
         raise CalibrationError(
             f"the {what} was found in {len(found)} of {len(views)} images, at least {min_views} "
-            f"are needed (not found in: {_names(missing) or 'none'}); take more views"
+            f"are needed (not found in: {_names(missing) or 'none'}); {hint}"
         )
     obj = board.object_points()
     first = _calibrate([obj] * len(found), [v.centres for v in found], size, flags)

@@ -62,6 +62,8 @@ MIN_OFF_LINE_RATIO = 0.02
 WARN_RMS_MM = 5.0
 _TOP_KEYS = ("units", "observation_pose", "points", "description")
 _UNITS = {"m": 1.0, "mm": 1e-3}
+#: Under ``units: mm``, a farthest touched point below this (mm) means metres were written.
+_MIN_MM = 10.0
 
 
 def _points(value: Any, what: str) -> np.ndarray:
@@ -175,6 +177,8 @@ def nine_point_hand_eye(
     labels = [str(n) for n in names] if names is not None else [f"p{i + 1}" for i in range(len(Pb))]
     if len(labels) != len(Pb):
         raise CalibrationError(f"{len(labels)} names for {len(Pb)} points")
+    _check_spread(Pb, "points_base (touched)")
+    _check_spread(Pc, "points_camera (seen)")
     for what, P in (("points_base", Pb), ("points_camera", Pc)):
         far = np.linalg.norm(P, axis=1)
         if far.max() > MAX_TRANSLATION_M:
@@ -307,38 +311,71 @@ def read_nine_point_file(path: str | Path, intrinsics: Intrinsics | None = None)
                 f"{where}: unknown field {bad[0]!r}; expected name, base and either camera or "
                 "pixel with depth_m"
             )
-        name = str(p.get("name", f"p{i + 1}"))
+        name = p.get("name", f"p{i + 1}")
+        if not isinstance(name, str | int) or isinstance(name, bool) or not str(name).strip():
+            raise CalibrationError(f"{where}: 'name' must be text (e.g. p1), got {short(name)}")
+        name = str(name)
         where += f" {name!r}"
         if name in names:
             raise CalibrationError(f"{where}: duplicate name {name!r}")
         if "base" not in p:
             raise CalibrationError(f"{where} is missing field 'base' (the touched [x, y, z])")
         names.append(name)
-        base.append(np.array(as_numbers(p["base"], f"{where} base", 3)) * scale)
+        xyz = as_numbers(p["base"], f"{where} base", 3)
+        base.append(_finite_point(xyz, f"{where} base", scale))
         if ("camera" in p) == ("pixel" in p):
             raise CalibrationError(
                 f"{where} must give exactly one of 'camera' ([x, y, z]) and 'pixel' ([u, v] "
                 "with depth_m)"
             )
         if "camera" in p:
-            camera.append(np.array(as_numbers(p["camera"], f"{where} camera", 3)) * scale)
+            xyz = as_numbers(p["camera"], f"{where} camera", 3)
+            camera.append(_finite_point(xyz, f"{where} camera", scale))
             continue
         if intrinsics is None:
             raise CalibrationError(
-                f"{where} gives a pixel; pass the camera intrinsics to back-project it (or "
-                "give camera: [x, y, z])"
+                f"{where} gives a pixel; pass the camera intrinsics to back-project it (--rig "
+                "rig.yaml on the command line), or give camera: [x, y, z]"
             )
         if "depth_m" not in p:
             raise CalibrationError(f"{where} gives a pixel but no depth_m (metres)")
-        uv = np.array(as_numbers(p["pixel"], f"{where} pixel", 2))
+        uv = _finite_point(as_numbers(p["pixel"], f"{where} pixel", 2), f"{where} pixel", 1.0)
+        W, H = intrinsics.size
+        if not (-0.5 <= uv[0] <= W - 0.5 and -0.5 <= uv[1] <= H - 0.5):
+            raise CalibrationError(
+                f"{where} pixel {uv.tolist()} is outside the {W}x{H} image of the intrinsics; "
+                "expected [u, v] = [column, row] in pixels"
+            )
         (d,) = as_numbers([p["depth_m"]], f"{where} depth_m", 1)
         if not d > 0 or not math.isfinite(d):
             raise CalibrationError(f"{where} depth_m is {d}, expected a positive distance (m)")
+        if d > MAX_TRANSLATION_M:
+            raise CalibrationError(
+                f"{where} depth_m is {d:g}, more than {MAX_TRANSLATION_M:g} m: depth_m is always "
+                "metres (units does not apply to it); millimetres given?"
+            )
         camera.append(_pixel_to_camera(uv[None], np.array([d]), intrinsics)[0])
+    longest = max(float(np.linalg.norm(b)) for b in base)
+    if units == "mm" and 1e3 * longest < _MIN_MM:
+        raise CalibrationError(
+            f"{path}: units: mm is declared but the farthest touched point is {1e3 * longest:.3f} "
+            "mm from the base: metres given where millimetres are declared? use units: m"
+        )
     return NinePointData(names, np.array(base), np.array(camera), G)
+
+
+def _finite_point(values: Sequence[float], where: str, scale: float = 1.0) -> np.ndarray:
+    P = np.array(values, dtype=np.float64)
+    if not np.all(np.isfinite(P)):
+        raise CalibrationError(f"{where} is {P.tolist()}, expected finite numbers")
+    return P * scale
 
 
 def nine_point_from_file(path: str | Path, intrinsics: Intrinsics | None = None) -> HandEyeResult:
     """:func:`read_nine_point_file` then :func:`nine_point_hand_eye` (``pickpoint calibrate
     nine-point``); the result's ``save`` writes ``T_base_camera`` at the observation pose."""
-    return read_nine_point_file(path, intrinsics).solve()
+    data = read_nine_point_file(path, intrinsics)
+    try:
+        return data.solve()
+    except CalibrationError as exc:
+        raise CalibrationError(f"{path}: {exc}") from None

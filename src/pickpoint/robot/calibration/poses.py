@@ -189,9 +189,15 @@ def _read_csv(path: Path) -> tuple[dict[str, Any], list[tuple[str, Any]]]:
         cells = [c.strip() for c in next(csv.reader([line]))]
         if columns is None:
             if "name" not in cells:
+                hint = "; columns must be separated by commas" if len(cells) == 1 else ""
                 raise FileFormatError(
                     f"{path}: line {number} must be a header naming the columns (name, x, y, z, "
-                    f"then qx, qy, qz, qw or rx, ry, rz), got {short(line)}"
+                    f"then qx, qy, qz, qw or rx, ry, rz), got {short(line)}{hint}"
+                )
+            twice = [c for c in cells if c and cells.count(c) > 1]
+            if twice:
+                raise FileFormatError(
+                    f"{path}: line {number} names the column {twice[0]!r} twice; each column once"
                 )
             columns = cells
             continue
@@ -267,7 +273,12 @@ def read_poses(path: str | Path) -> dict[str, np.ndarray]:
         raise CalibrationError(f"{path}: no poses; expected one record per calibration image")
     poses: dict[str, np.ndarray] = {}
     for label, record in records:
-        name = record.get("name") if isinstance(record, Mapping) else None
+        if not isinstance(record, Mapping):
+            raise CalibrationError(
+                f"{path}: {label} must be a mapping of fields (name, x, y, z, ...), got "
+                f"{short(record)}"
+            )
+        name = record.get("name")
         where = f"{path}: {label}" + (f" {name!r}" if name is not None else "")
         if not isinstance(name, str) or not name.strip():
             raise CalibrationError(

@@ -239,9 +239,10 @@ def run_simulation(
     """Run :func:`simulate_once` for seeds ``0 .. seeds-1``; write the report to ``out_dir``."""
     from pickpoint.errors import ConfigError
 
-    if seeds < 1 or views < 3 or pairs < 3:
+    if seeds < 1 or views < 10 or pairs < 3:  # views: calibrate_intrinsics' min_views
         raise ConfigError(
-            f"simulate needs seeds >= 1, views >= 3 and pairs >= 3, got {seeds}, {views}, {pairs}"
+            f"simulate needs --seeds >= 1, --views >= 10 (the intrinsics need 10 views) and "
+            f"--pairs >= 3, got {seeds}, {views}, {pairs}"
         )
     records = []
     for s in range(seeds):

@@ -27,6 +27,12 @@ from pickpoint.rgbd.camera import Intrinsics
 
 __all__ = ["ObstacleConfig", "SensorMount", "tof30_intrinsics"]
 
+#: Largest accepted zone or range distance (m): the seed's sensor works to 3 m (§2.1.1); a value
+#: above this is millimetres or centimetres written where metres are expected.
+_MAX_RANGE_M = 20.0
+#: Largest accepted mount height, object size, corridor or height setting (m), for the same reason.
+_MAX_SIZE_M = 5.0
+
 
 def tof30_intrinsics() -> Intrinsics:
     """Default forward sensor: 640x480 depth (seed 002 §2.1.1, Litemaze TOF30), fx = fy = 460 px.
@@ -163,6 +169,12 @@ class ObstacleConfig:
         for name in ("lateral_margin_m", "size_tolerance_px"):
             if getattr(self, name) < 0:
                 raise self._fail(name, ">= 0")
+        for name in [f.name for f in fields(self) if f.name.endswith("_m")]:
+            limit = _MAX_RANGE_M if name in ("red_m", "yellow_m", "max_range_m") else _MAX_SIZE_M
+            if getattr(self, name) > limit:
+                raise self._fail(
+                    name, f"<= {limit:g} m (millimetres or centimetres given where metres are?)"
+                )
         if not -89.0 <= self.sensor_pitch_deg <= 89.0:
             raise self._fail("sensor_pitch_deg", "in [-89, 89] degrees")
         if not -45.0 <= self.sensor_roll_deg <= 45.0:

@@ -158,9 +158,11 @@ def watch(
     Returns:
         One :func:`decision_record` per frame; also written to ``out_dir/decisions.jsonl``.
     """
-    from pickpoint.errors import CalibrationError, DepthError
+    from pickpoint.errors import CalibrationError, ConfigError, DepthError, ShapeError
     from pickpoint.rgbd.sources import open_source
 
+    if max_frames is not None and max_frames < 1:
+        raise ConfigError(f"obstacles watch needs --max-frames >= 1, got {max_frames}")
     cfg = _config(config_path)
     src = open_source(source, rig=rig)
     monitor: ObstacleMonitor | None = None
@@ -175,6 +177,12 @@ def watch(
                 break
             try:
                 frame = item.load()
+            except (ShapeError, CalibrationError) as exc:  # e.g. frame and rig sizes differ
+                if str(exc).startswith(str(item.origin).split(" + ")[0]):  # names it already
+                    raise
+                raise type(exc)(
+                    f"{item.origin}: {exc} (the rig is --rig, else the source's own)"
+                ) from None
             except DepthError as exc:  # e.g. an all-zero depth image: blind, never "go"
                 if src.rig is None:
                     raise
