@@ -44,6 +44,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pickpoint.models.seg_commands",
     "pickpoint.data.commands",
     "pickpoint.robot.commands",
+    "pickpoint.robot.harvest.report_commands",
 )
 
 #: Environment variable that, set to anything but ``""``/``0``, acts like ``--debug``.
