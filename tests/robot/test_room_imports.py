@@ -1,5 +1,6 @@
-"""The robot room's calibration and obstacles import only rgbd, errors and files
-(DESIGN.md, Rooms: "calibration and obstacles know no models")."""
+"""The robot room's calibration, obstacles and harvest planner/log import only rgbd, errors and
+files (DESIGN.md, Rooms: "calibration and obstacles know no models"; the simulation that runs
+perception in the loop will be the one robot module allowed to import the pipeline)."""
 
 from __future__ import annotations
 
@@ -21,10 +22,11 @@ def _pickpoint_imports(path: Path) -> set[str]:
     return {n for n in names if n.split(".")[0] == "pickpoint"}
 
 
-def test_calibration_and_obstacles_import_no_models_pipeline_or_data():
+def test_calibration_obstacles_and_harvest_import_no_models_pipeline_or_data():
     root = Path(pickpoint.robot.__file__).parent
-    files = sorted((root / "calibration").glob("*.py")) + sorted((root / "obstacles").glob("*.py"))
-    assert len(files) > 15
+    files = [p for room in ("calibration", "obstacles", "harvest")
+             for p in sorted((root / room).glob("*.py"))]  # fmt: skip
+    assert len(files) > 25
     for path in files:
         for name in _pickpoint_imports(path):
             room = ".".join(name.split(".")[:2])
