@@ -9,7 +9,14 @@ from pathlib import Path
 
 import pickpoint.robot
 
-ALLOWED = {"pickpoint.rgbd", "pickpoint.errors", "pickpoint.files", "pickpoint.robot"}
+#: rgbd and the package-root helpers (DESIGN.md: shared helpers live at the package root)
+ALLOWED = {
+    "pickpoint.rgbd",
+    "pickpoint.errors",
+    "pickpoint.files",
+    "pickpoint.config_files",
+    "pickpoint.robot",
+}
 
 
 def _pickpoint_imports(path: Path) -> set[str]:

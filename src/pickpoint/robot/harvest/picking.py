@@ -7,14 +7,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from pickpoint.config_files import check_known_keys, load_config_file
 from pickpoint.errors import ConfigError
-from pickpoint.files import read_yaml
 from pickpoint.rgbd.transforms import check_rigid_transform
 from pickpoint.robot.harvest.interfaces import (
     FingerForces,
@@ -127,19 +127,14 @@ class PickConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> PickConfig:
         """Build from parsed YAML; unknown keys raise ConfigError naming them."""
-        if not isinstance(data, Mapping):
-            raise ConfigError(f"PickConfig must be a mapping, got {type(data).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(str(k) for k in data if k not in known)
-        if unknown:
-            raise ConfigError(f"unknown PickConfig keys {unknown}; known: {sorted(known)}")
+        data = check_known_keys(cls, data)
         data = {k: tuple(v) if k.endswith("_causes") else v for k, v in data.items()}
         return cls(**data)
 
     @classmethod
     def load(cls, path: str | Path) -> PickConfig:
-        """Read a YAML (or JSON) file of PickConfig fields."""
-        return cls.from_dict(read_yaml(path, "pick config file") or {})
+        """Read a YAML (or JSON) file of PickConfig fields; errors name the file."""
+        return load_config_file(path, cls.from_dict, "pick config file", "force_cap_n: 10.0")
 
 
 def _rotation_z(deg: float) -> np.ndarray:

@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from pickpoint.config_files import check_known_keys, load_config_file
 from pickpoint.errors import ConfigError
-from pickpoint.files import read_yaml
 from pickpoint.rgbd.camera import Intrinsics
 
 __all__ = ["ObstacleConfig", "SensorMount", "tof30_intrinsics"]
@@ -220,31 +220,9 @@ class ObstacleConfig:
     def from_dict(cls, data: Mapping[str, Any]) -> ObstacleConfig:
         """Build from a mapping of field names (parsed YAML); unknown keys and bad values raise
         :class:`ConfigError` naming the field."""
-        if not isinstance(data, Mapping):
-            raise ConfigError(
-                f"ObstacleConfig must be a mapping of field: value, got {type(data).__name__}"
-            )
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(str(k) for k in data if k not in known)
-        if unknown:
-            raise ConfigError(
-                f"unknown ObstacleConfig keys {', '.join(unknown)}; known: "
-                f"{', '.join(sorted(known))}"
-            )
-        return cls(**data)
+        return cls(**check_known_keys(cls, data))
 
     @classmethod
     def load(cls, path: str | Path) -> ObstacleConfig:
         """Read a YAML (or JSON) file of :class:`ObstacleConfig` fields; errors name the file."""
-        data = read_yaml(path, "obstacle config file")
-        if data is None:
-            data = {}
-        if not isinstance(data, dict):
-            raise ConfigError(
-                f"{path}: an obstacle config must be a mapping of ObstacleConfig fields "
-                f"(red_m: 1.0, ...), got a {type(data).__name__}"
-            )
-        try:
-            return cls.from_dict(data)
-        except ConfigError as exc:
-            raise ConfigError(f"{path}: {exc}") from None
+        return load_config_file(path, cls.from_dict, "obstacle config file", "red_m: 1.0")
