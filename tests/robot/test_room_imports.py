@@ -31,7 +31,7 @@ def _pickpoint_imports(path: Path) -> set[str]:
 
 def test_calibration_obstacles_and_harvest_import_no_models_pipeline_or_data():
     root = Path(pickpoint.robot.__file__).parent
-    files = [p for room in ("calibration", "obstacles", "harvest")
+    files = [p for room in ("calibration", "obstacles", "harvest", "sim")
              for p in sorted((root / room).glob("*.py"))]  # fmt: skip
     assert len(files) > 25
     for path in files:
