@@ -45,6 +45,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pickpoint.data.commands",
     "pickpoint.robot.commands",
     "pickpoint.robot.harvest.report_commands",
+    "pickpoint.robot.sim.commands",
 )
 
 #: Environment variable that, set to anything but ``""``/``0``, acts like ``--debug``.

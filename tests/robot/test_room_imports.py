@@ -17,6 +17,9 @@ ALLOWED = {
     "pickpoint.config_files",
     "pickpoint.robot",
 }
+#: The closed loop in simulation (sim/harvest_sim.py) is the one robot module that may also
+#: import the scene generator (and, once perception is in the loop, the pipeline).
+CLOSED_LOOP = {"harvest_sim.py": {"pickpoint.data"}}
 
 
 def _pickpoint_imports(path: Path) -> set[str]:
@@ -37,4 +40,5 @@ def test_calibration_obstacles_and_harvest_import_no_models_pipeline_or_data():
     for path in files:
         for name in _pickpoint_imports(path):
             room = ".".join(name.split(".")[:2])
-            assert room in ALLOWED, f"{path.name} imports {name}"
+            allowed = ALLOWED | CLOSED_LOOP.get(path.name, set())
+            assert room in allowed, f"{path.name} imports {name}"

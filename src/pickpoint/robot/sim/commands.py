@@ -1,0 +1,47 @@
+"""``pickpoint harvest-sim --out DIR``: the closed harvest loop in simulation (seed 002 Table 4).
+
+Runs :func:`pickpoint.robot.sim.harvest_sim.run_harvest_sim` (docs/robot.md, "The closed loop
+(harvest-sim)") and writes ``DIR/harvest.db``, ``DIR/table.md`` and ``DIR/summary.json``.
+Registration is cheap: MuJoCo, the scene generator and the log are imported inside the handler.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def _cmd_harvest_sim(args: argparse.Namespace) -> int:
+    from pickpoint.robot.sim.harvest_sim import run_harvest_sim
+
+    run_harvest_sim(
+        args.out,
+        runs=args.runs,
+        acquisitions=args.acquisitions,
+        method=args.method,
+        seed=args.seed,
+        progress=not args.quiet,
+    )
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``pickpoint harvest-sim`` to the top-level sub-commands."""
+    p = subparsers.add_parser(
+        "harvest-sim",
+        help="closed harvest loop in MuJoCo on synthetic scenes (seed 002 Table 4)",
+        description="Seed 002 §3.4 Table 4 in simulation: per run, N image acquisitions of "
+        "synthetic fruit scenes, one pick (two attempts at most) of the closest fully exposed "
+        "ripe fruit per acquisition with the MuJoCo arm and gripper, logged to DIR/harvest.db "
+        "and tabulated in DIR/table.md. Only --method oracle (ground-truth targets) is built.",
+    )
+    p.add_argument("--out", required=True, help="output folder (must not hold a harvest.db)")
+    p.add_argument("--runs", type=int, default=5, help="runs (sessions), default 5")
+    p.add_argument("--acquisitions", type=int, default=80, help="acquisitions per run (80)")
+    p.add_argument(
+        "--method",
+        default="oracle",
+        help="target source: oracle (ground truth); ctd / starbl are not built yet",
+    )
+    p.add_argument("--seed", type=int, default=0, help="scene and world seed (0)")
+    p.add_argument("--quiet", action="store_true", help="no per-acquisition lines")
+    p.set_defaults(func=_cmd_harvest_sim)
