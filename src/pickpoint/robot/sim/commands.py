@@ -13,13 +13,23 @@ import argparse
 def _cmd_harvest_sim(args: argparse.Namespace) -> int:
     from pickpoint.robot.sim.harvest_sim import run_harvest_sim
 
-    run_harvest_sim(
+    result = run_harvest_sim(
         args.out,
         runs=args.runs,
         acquisitions=args.acquisitions,
         method=args.method,
         seed=args.seed,
         progress=not args.quiet,
+    )
+    per_run = result["per_run"]
+    fruits = sum(r["fruits_with_picking_action"] for r in per_run)
+    first = sum(r["successes_1st_attempt"] for r in per_run)
+    within = sum(r["successes_within_two"] for r in per_run)
+    rate = 100.0 * within / fruits if fruits else float("nan")
+    print(
+        f"{len(per_run)} runs: {fruits} fruits with a picking action, {first} picked on the 1st "
+        f"attempt, {within} within two ({rate:.1f} %); {result['wall_s']:.0f} s; wrote "
+        f"{result['db']} and {result['table_md']}"
     )
     return 0
 
