@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from pickpoint.errors import ConfigError
 from pickpoint.robot.harvest.interfaces import (
@@ -36,6 +37,7 @@ from pickpoint.robot.harvest.interfaces import (
     check_pose,
     check_positive,
     check_width,
+    turn_about_z,
 )
 
 __all__ = [
@@ -109,25 +111,7 @@ class FakeFruit:
 
 def _rotvec(R: np.ndarray) -> np.ndarray:
     """Axis * angle (rad) of a rotation matrix."""
-    angle = math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0)))
-    if angle < 1e-12:
-        return np.zeros(3)
-    if math.pi - angle < 1e-6:  # 180°: axis from the symmetric part
-        axis = np.sqrt(np.maximum((np.diag(R) + 1.0) / 2.0, 0.0))
-        i = int(np.argmax(axis))
-        axis = (R[:, i] + np.eye(3)[:, i]) / (2.0 * axis[i])
-        return axis / np.linalg.norm(axis) * angle
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return w / (2.0 * math.sin(angle)) * angle
-
-
-def _rotation(rotvec: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(rotvec))
-    if angle < 1e-12:
-        return np.eye(3)
-    k = rotvec / angle
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * K @ K
+    return Rotation.from_matrix(R).as_rotvec()
 
 
 class KinematicArm:
@@ -181,8 +165,7 @@ class KinematicArm:
 
     def rotate_wrist(self, angle_deg: float, speed_deg_s: float, timeout_s: float) -> MoveResult:
         speed = check_positive(speed_deg_s, "speed_deg_s")
-        T = self._pose.copy()
-        T[:3, :3] = T[:3, :3] @ _rotation(np.array([0.0, 0.0, math.radians(float(angle_deg))]))
+        T = turn_about_z(self._pose, angle_deg)
         return self._motion(T, abs(float(angle_deg)) / speed, timeout_s, "rotate_wrist")
 
     def move_linear(
@@ -210,7 +193,10 @@ class KinematicArm:
         for i in range(1, steps + 1):
             s = s_max * i / steps
             P = np.eye(4)
-            P[:3, :3], P[:3, 3] = R0 @ _rotation(w * s), p0 + (T[:3, 3] - p0) * s
+            P[:3, :3], P[:3, 3] = (
+                R0 @ Rotation.from_rotvec(w * s).as_matrix(),
+                p0 + (T[:3, 3] - p0) * s,
+            )
             if self._blocked(P):
                 return MoveResult(False, True, self.pose(), duration * s, "contact")
             self._pose = P

@@ -53,6 +53,7 @@ __all__ = [
     "check_pose",
     "check_positive",
     "check_width",
+    "turn_about_z",
 ]
 
 #: ``PickTarget.kind``: a single fruit (seed 002, twist and pull) or a bunch (seed 000, cut).
@@ -81,6 +82,16 @@ def check_width(width_m: float, max_width_m: float) -> float:
 def check_force(max_force_n: float) -> float:
     """A force limit > 0 N, else :class:`ConfigError`."""
     return check_positive(max_force_n, "max_force_n (N)")
+
+
+def turn_about_z(T: np.ndarray, angle_deg: float) -> np.ndarray:
+    """(4, 4) copy of ``T`` turned by ``angle_deg`` about its own z axis (the TCP's approach
+    axis), position unchanged: the wrist turn of :meth:`Arm.rotate_wrist` and of the twist."""
+    from scipy.spatial.transform import Rotation
+
+    out = np.array(T, dtype=np.float64)
+    out[:3, :3] = out[:3, :3] @ Rotation.from_euler("z", float(angle_deg), degrees=True).as_matrix()
+    return out
 
 
 def check_pose(T: np.ndarray, name: str = "T_base_gripper") -> np.ndarray:

@@ -19,6 +19,7 @@ from pickpoint.rgbd.transforms import check_rigid_transform
 from pickpoint.robot.harvest.interfaces import (
     FingerForces,
     PickTarget,
+    turn_about_z,
 )
 from pickpoint.robot.harvest.records import FAILURE_CAUSES
 
@@ -137,11 +138,6 @@ class PickConfig:
         return load_config_file(path, cls.from_dict, "pick config file", "force_cap_n: 10.0")
 
 
-def _rotation_z(deg: float) -> np.ndarray:
-    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def grasp_pose(target: PickTarget) -> np.ndarray:
     """(4, 4) ``T_base_gripper`` with the TCP at the target point and z along the approach.
 
@@ -177,9 +173,8 @@ def pre_grasp_pose(target: PickTarget, config: PickConfig | None = None) -> np.n
 
 def pull_pose(T_grasp: np.ndarray, twist_deg: float, pull_m: float) -> np.ndarray:
     """``T_grasp`` turned by ``twist_deg`` about its z and moved ``pull_m`` back along -z."""
-    T = np.array(T_grasp, dtype=np.float64)
+    T = turn_about_z(T_grasp, twist_deg)
     T[:3, 3] -= pull_m * T[:3, 2]
-    T[:3, :3] = T[:3, :3] @ _rotation_z(twist_deg)
     return T
 
 

@@ -33,6 +33,7 @@ from pickpoint.robot.harvest.interfaces import (
     check_pose,
     check_positive,
     check_width,
+    turn_about_z,
 )
 from pickpoint.robot.sim.mujoco_world import HarvestWorld
 
@@ -81,8 +82,7 @@ class MujocoArm:
 
     def rotate_wrist(self, angle_deg: float, speed_deg_s: float, timeout_s: float) -> MoveResult:
         speed = check_positive(speed_deg_s, "speed_deg_s")
-        T = self.pose()
-        T[:3, :3] = T[:3, :3] @ Rotation.from_euler("z", float(angle_deg), degrees=True).as_matrix()
+        T = turn_about_z(self.pose(), angle_deg)
         return self._motion(T, abs(float(angle_deg)) / speed, timeout_s)
 
     def move_linear(
