@@ -49,3 +49,16 @@ def test_mark_incomplete_then_check_complete_refuses(tmp_path):
         check_complete(tmp_path / "a" / "b")
     marker.unlink()
     check_complete(tmp_path / "a" / "b")
+
+
+def test_check_out_folder_refuses_a_file_and_a_path_below_a_file(tmp_path):
+    from pickpoint.errors import FileFormatError
+    from pickpoint.files import check_out_folder
+
+    (tmp_path / "f").write_text("x")
+    assert check_out_folder(tmp_path / "new" / "run") == tmp_path / "new" / "run"
+    assert not (tmp_path / "new").exists()  # nothing is written
+    with pytest.raises(FileFormatError, match=r"--out .*/f exists and is not a folder"):
+        check_out_folder(tmp_path / "f")
+    with pytest.raises(FileFormatError, match=r"/f is a file, so the folder cannot be made"):
+        check_out_folder(tmp_path / "f" / "sub", option="--report")

@@ -10,6 +10,7 @@ from pickpoint.errors import FileFormatError
 __all__ = [
     "INCOMPLETE_MARKER",
     "check_complete",
+    "check_out_folder",
     "mark_incomplete",
     "read_structured_file",
     "read_yaml",
@@ -88,3 +89,27 @@ def check_complete(folder: str | Path, what: str = "dataset") -> None:
             f"{folder}: {what} is incomplete (its writer was interrupted; {INCOMPLETE_MARKER} is "
             "still there); write it again, e.g. with --overwrite"
         )
+
+
+def check_out_folder(path: str | Path, option: str = "--out") -> Path:
+    """``path`` as a :class:`~pathlib.Path` once it can become an output folder; nothing is written.
+
+    Called before minutes of work, so a bad ``--out`` is refused at once rather than at the end.
+
+    Raises:
+        FileFormatError: ``path`` is an existing file, lies below a file, or its nearest existing
+            parent is not writable; the message names ``option`` and the path.
+    """
+    import os
+
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise FileFormatError(f"{option} {out} exists and is not a folder")
+    above = out
+    while not above.exists() and above != above.parent:
+        above = above.parent
+    if not above.is_dir():
+        raise FileFormatError(f"{option} {out}: {above} is a file, so the folder cannot be made")
+    if not os.access(above, os.W_OK | os.X_OK):
+        raise FileFormatError(f"{option} {out}: {above} is not writable")
+    return out

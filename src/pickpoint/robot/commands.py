@@ -27,6 +27,8 @@ import json
 import sys
 from pathlib import Path
 
+from pickpoint.files import check_out_folder
+
 
 def _board(args: argparse.Namespace):
     from pickpoint.robot.calibration.board import DEFAULT_BOARD, CircleBoard
@@ -38,25 +40,6 @@ def _intrinsics(path: str):
     from pickpoint.rgbd.camera import CameraRig
 
     return CameraRig.load(path).color
-
-
-def _out_folder(path: str | Path) -> Path:
-    """Check ``--out`` can be a folder before the work (minutes of solving), writing nothing."""
-    import os
-
-    from pickpoint.errors import FileFormatError
-
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise FileFormatError(f"--out {out} exists and is not a folder")
-    above = out
-    while not above.exists() and above != above.parent:
-        above = above.parent
-    if not above.is_dir():
-        raise FileFormatError(f"--out {out}: {above} is a file, so the folder cannot be made")
-    if not os.access(above, os.W_OK | os.X_OK):
-        raise FileFormatError(f"--out {out}: {above} is not writable")
-    return out
 
 
 def _write_out_file(path: Path, text: str) -> None:
@@ -98,7 +81,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
         from pickpoint.errors import ConfigError
 
         raise ConfigError(f"--views must be >= 1, got {args.views}")
-    _out_folder(args.out)
+    check_out_folder(args.out)
     if args.arm:
         from pickpoint.robot.calibration.arm_views import write_arm_view_set
 
@@ -121,7 +104,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
 def _cmd_intrinsics(args: argparse.Namespace) -> int:
     from pickpoint.robot.calibration.intrinsics import run_intrinsics
 
-    _out_folder(args.out)
+    check_out_folder(args.out)
     calib = run_intrinsics(
         args.images,
         _board(args),
@@ -148,7 +131,7 @@ def _cmd_hand_eye(args: argparse.Namespace) -> int:
 
     methods = _methods(args.method)
     board = _board(args)
-    _out_folder(args.out)
+    check_out_folder(args.out)
     if args.rig:
         intrinsics = _intrinsics(args.rig)
     else:  # seed 002 §2.3: intrinsics and extrinsics from the same ~30 images
@@ -186,7 +169,7 @@ def _methods(text: str) -> list[str]:
 def _cmd_nine_point(args: argparse.Namespace) -> int:
     from pickpoint.robot.calibration.nine_point import nine_point_from_file
 
-    out = _out_folder(args.out)
+    out = check_out_folder(args.out)
     intr = _intrinsics(args.rig) if args.rig else None
     result = nine_point_from_file(args.points, intrinsics=intr)
     out.mkdir(parents=True, exist_ok=True)
@@ -243,7 +226,7 @@ def _cmd_compose(args: argparse.Namespace) -> int:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from pickpoint.robot.calibration.simulate import run_simulation
 
-    _out_folder(args.out)
+    check_out_folder(args.out)
     report = run_simulation(
         args.out, seeds=args.seeds, views=args.views, pairs=args.pairs, quiet=args.quiet
     )
@@ -254,7 +237,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_obstacles_evaluate(args: argparse.Namespace) -> int:
     from pickpoint.robot.obstacles.runs import run_obstacle_evaluation
 
-    _out_folder(args.out)
+    check_out_folder(args.out)
     report = run_obstacle_evaluation(args.out, args.frames, args.seed, args.config)
     print(report.to_markdown())
     print(f"wrote table.md and records.json to {args.out}")
@@ -264,7 +247,7 @@ def _cmd_obstacles_evaluate(args: argparse.Namespace) -> int:
 def _cmd_obstacles_scene(args: argparse.Namespace) -> int:
     from pickpoint.robot.obstacles.runs import write_aisle_frames
 
-    _out_folder(args.out)
+    check_out_folder(args.out)
     folder = write_aisle_frames(args.out, args.frames, args.seed, sequence=args.sequence)
     print(f"wrote {args.frames} aisle frames (colour, depth, truth, rig.yaml) to {folder}")
     return 0
@@ -274,7 +257,7 @@ def _cmd_obstacles_watch(args: argparse.Namespace) -> int:
     from pickpoint.robot.obstacles.runs import watch
 
     if args.out:
-        _out_folder(args.out)
+        check_out_folder(args.out)
     records = watch(args.source, args.out, rig=args.rig, config_path=args.config,
                     max_frames=args.max_frames)  # fmt: skip
     for r in records:

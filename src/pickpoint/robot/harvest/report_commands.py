@@ -11,11 +11,11 @@ Registration is cheap: the log, the report and matplotlib are imported inside th
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
     from pickpoint.errors import FileFormatError
+    from pickpoint.files import check_out_folder
     from pickpoint.robot.harvest.log import HarvestLog
     from pickpoint.robot.harvest.report import (
         session_table,
@@ -24,9 +24,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
         write_plots,
     )
 
-    out = Path(args.out) if args.out else None
-    if out is not None and out.exists() and not out.is_dir():
-        raise FileFormatError(f"--out {out} exists and is not a folder")
+    out = check_out_folder(args.out) if args.out else None
     with HarvestLog(args.db, create=False) as log:
         if args.session is not None:
             log.session(args.session)  # a clear error naming the file and the sessions in it
