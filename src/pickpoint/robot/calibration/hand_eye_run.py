@@ -287,7 +287,6 @@ def compose_base_camera(
     what ``T_gripper_camera`` is called in errors (e.g. ``"hand_eye.yaml: T_gripper_camera"``).
     """
     from pickpoint.rgbd.transforms import check_rigid_transform
+    from pickpoint.robot.calibration.result import T_base_camera
 
-    A = check_rigid_transform(T_base_gripper, "T_base_gripper")
-    B = check_rigid_transform(T_gripper_camera, name)
-    return check_rigid_transform(A @ B, "T_base_camera")
+    return T_base_camera(T_base_gripper, check_rigid_transform(T_gripper_camera, name))
