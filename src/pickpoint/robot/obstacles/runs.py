@@ -171,6 +171,13 @@ def watch(
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     sink = open(out / "decisions.jsonl", "w") if out is not None else None
+
+    def emit(rec: dict[str, Any]) -> None:
+        records.append(rec)
+        if sink is not None:  # one line per frame, flushed: a killed watch keeps what it saw
+            sink.write(json.dumps(rec) + "\n")
+            sink.flush()
+
     try:
         for k, item in enumerate(src):
             if max_frames is not None and k >= max_frames:
@@ -191,9 +198,7 @@ def watch(
                 dec = monitor.update(np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.uint16))
                 rec = decision_record(item.frame_id, dec)
                 rec["reason"] += f" ({exc})"
-                records.append(rec)
-                if sink is not None:
-                    sink.write(json.dumps(rec) + "\n")
+                emit(rec)
                 continue
             if getattr(frame, "depth", None) is None:
                 raise DepthError(f"{item.origin}: no depth; the obstacle monitor needs depth")
@@ -205,11 +210,7 @@ def watch(
             if monitor is None:
                 monitor = ObstacleMonitor(cfg, frame.rig.color)
             stamp = None if item.stamp_ns is None else item.stamp_ns * 1e-9
-            rec = decision_record(item.frame_id, monitor.update(frame.color, frame.depth, stamp))
-            records.append(rec)
-            if sink is not None:
-                sink.write(json.dumps(rec) + "\n")
-                sink.flush()
+            emit(decision_record(item.frame_id, monitor.update(frame.color, frame.depth, stamp)))
     finally:
         if sink is not None:
             sink.close()
