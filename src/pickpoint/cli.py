@@ -46,6 +46,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pickpoint.robot.commands",
     "pickpoint.robot.harvest.report_commands",
     "pickpoint.robot.sim.commands",
+    "pickpoint.serve.commands",
 )
 
 #: Environment variable that, set to anything but ``""``/``0``, acts like ``--debug``.
