@@ -63,9 +63,18 @@ def test_same_seed_same_counts(sim, tmp_path):
         assert a.attempts(1) == b.attempts(1)
 
 
-def test_perception_methods_are_refused(tmp_path):
-    with pytest.raises(ConfigError, match="perception in the loop"):
-        run_harvest_sim(tmp_path, runs=1, acquisitions=1, method="ctd", progress=False)
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"method": "starbl"}, "cutting end effector"),
+        ({"approach": "zigzag"}, "approach 'zigzag'"),
+        ({"runs": 0}, r"runs must be an int in \[1, 1000\]"),
+        ({"seed": -1}, "seed must be an int >= 0"),
+    ],
+)
+def test_bad_arguments_are_refused_before_anything_is_written(tmp_path, kwargs, message):
+    with pytest.raises(ConfigError, match=message):
+        run_harvest_sim(tmp_path, **{"runs": 1, "acquisitions": 1, "progress": False, **kwargs})
     assert not (tmp_path / "harvest.db").exists()
 
 
@@ -77,3 +86,39 @@ def test_cli_registers_harvest_sim():
     args = parser.parse_args(["harvest-sim", "--out", "x", "--runs", "2", "--quiet"])
     assert (args.runs, args.acquisitions, args.method, args.seed, args.quiet) == (
         2, 80, "oracle", 0, True)  # fmt: skip
+
+
+def test_loop_perception_maps_the_detector_result_to_base_frame_targets():
+    import numpy as np
+
+    from pickpoint.data.synth import SceneGenerator, SynthParams
+    from pickpoint.robot.sim.acquisition import T_BASE_CAMERA
+    from pickpoint.robot.sim.perceive import LoopPerception
+
+    frame = SceneGenerator(SynthParams(), 0).frame(3)
+    perceive = LoopPerception("ctd", T_BASE_CAMERA)
+    targets = perceive(frame)
+    r = perceive.last_result
+    finite = [i for i in range(len(r)) if np.all(np.isfinite(r.xyz_camera[i]))]
+    assert len(targets) == len(finite) >= 5
+    for t in targets:
+        i = t.target_id
+        want = T_BASE_CAMERA[:3, :3] @ r.xyz_camera[i] + T_BASE_CAMERA[:3, 3]
+        assert t.point_base_m == pytest.approx(want)
+        assert t.diameter_m == pytest.approx(float(r.attributes["diameter_m"][i]))
+        assert t.exposed == bool(r.attributes["x_fully_exposed"][i] > 0.5)
+    with pytest.raises(ConfigError, match="no perception in the loop"):
+        LoopPerception("starbl", T_BASE_CAMERA)
+
+
+def test_ctd_in_the_loop_runs_and_counts(tmp_path):
+    res = run_harvest_sim(tmp_path, runs=1, acquisitions=4, method="ctd", progress=False)
+    run = res["per_run"][0]
+    acted = run["fruits_with_picking_action"]
+    assert acted + run["no_target"] + run["blocked"] == 4
+    with HarvestLog(res["db"], create=False) as log:
+        (s,) = log.sessions()
+        assert s.method == "ctd" and len(log.frames(s.id)) == 4
+        assert sum(r.attempt == 1 for r in log.attempts(s.id)) == acted
+    text = res["table_md"].read_text(encoding="utf-8")
+    assert "shipped YOLOv7-tiny-CTD" in text and "missed detection" in text

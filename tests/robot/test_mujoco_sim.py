@@ -26,7 +26,9 @@ def _target(world: HarvestWorld) -> PickTarget:
 
 def _harvest(world: HarvestWorld, config: PickConfig | None = None):
     arm, gripper = MujocoArm(world), MujocoGripper(world)
-    return PickPlanner(arm, gripper, config or PickConfig()).harvest([_target(world)]), arm
+    return PickPlanner(arm, gripper, config or PickConfig(), clock=lambda: world.time_s).harvest(
+        [_target(world)]
+    ), arm
 
 
 def test_mjcf_compiles_with_the_documented_parts():

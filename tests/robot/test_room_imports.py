@@ -1,6 +1,7 @@
 """The robot room's calibration, obstacles and harvest planner/log import only rgbd, errors and
-files (DESIGN.md, Rooms: "calibration and obstacles know no models"; the simulation that runs
-perception in the loop will be the one robot module allowed to import the pipeline)."""
+files (DESIGN.md, Rooms: "calibration and obstacles know no models"; the simulation's closed
+loop is the one part allowed to import the scene generator and, for perception in the loop, the
+pipeline)."""
 
 from __future__ import annotations
 
@@ -15,11 +16,17 @@ ALLOWED = {
     "pickpoint.errors",
     "pickpoint.files",
     "pickpoint.config_files",
+    "pickpoint.progress",
     "pickpoint.robot",
 }
-#: The closed loop in simulation (sim/harvest_sim.py) is the one robot module that may also
-#: import the scene generator (and, once perception is in the loop, the pipeline).
-CLOSED_LOOP = {"harvest_sim.py": {"pickpoint.data"}}
+#: The closed loop in simulation: the scene generator (the world and the frame of an
+#: acquisition) and, in perceive.py only, the pipeline (perception in the loop).
+CLOSED_LOOP = {
+    "harvest_sim.py": {"pickpoint.data"},
+    "acquisition.py": {"pickpoint.data"},
+    "scene_world.py": {"pickpoint.data"},
+    "perceive.py": {"pickpoint.pipeline"},
+}
 
 
 def _pickpoint_imports(path: Path) -> set[str]:

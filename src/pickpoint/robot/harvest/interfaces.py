@@ -248,6 +248,16 @@ class PickTarget:
             fully exposed" fruit; ones occluded by leaves are ignored).
         occlusion: occluded fraction of the target in [0, 1]; NaN when unknown.
         score: detection confidence in [0, 1] (ties in the target choice).
+        roll_deg: turn of the finger-closing axis about the approach axis from the default
+            horizontal closing of :func:`~pickpoint.robot.harvest.picking.grasp_pose`, degrees
+            in [-180, 180]; chosen by :func:`~pickpoint.robot.harvest.clearance.plan_approach`
+            so that the fingers pass between neighbouring fruits and leaves (0: the seed's
+            straight approach, nothing chosen).
+        grasp_offset_m: shift of the TCP along the gripper's y axis (after the roll), metres in
+            [-0.02, 0.02]: the pads then cover the fruit a little off its centre, e.g. below a
+            stalk that hangs close above it (the clearance planner's choice, default 0).
+        twist_sign: +1 or -1, the sense of the wrist turn of the twist and pull (seed 002
+            §2.4 gives the angle, about 90°, not the sense).
 
     Mapping from ``pickpoint.pipeline.result.HarvestResult`` (done by a later integration layer,
     never imported here): ``target_id = i``; ``kind = "bunch"`` for bunch methods (starbl, scm:
@@ -271,6 +281,9 @@ class PickTarget:
     exposed: bool = True
     occlusion: float = math.nan
     score: float = 1.0
+    roll_deg: float = 0.0
+    twist_sign: int = 1
+    grasp_offset_m: float = 0.0
 
     def __post_init__(self) -> None:
         where = f"PickTarget {self.target_id!r}"
@@ -293,6 +306,17 @@ class PickTarget:
         occ = float(self.occlusion)
         if not (math.isnan(occ) or 0.0 <= occ <= 1.0):
             raise ConfigError(f"{where}: occlusion must be in [0, 1] or NaN, got {occ!r}")
+        roll = float(self.roll_deg)
+        if not (math.isfinite(roll) and -180.0 <= roll <= 180.0):
+            raise ConfigError(f"{where}: roll_deg must be in [-180, 180] degrees, got {roll!r}")
+        if isinstance(self.twist_sign, bool) or self.twist_sign not in (1, -1):
+            raise ConfigError(f"{where}: twist_sign must be +1 or -1, got {self.twist_sign!r}")
+        off = float(self.grasp_offset_m)
+        if not (math.isfinite(off) and abs(off) <= 0.02):
+            raise ConfigError(f"{where}: grasp_offset_m must be in [-0.02, 0.02] m, got {off!r}")
+        object.__setattr__(self, "grasp_offset_m", off)
+        object.__setattr__(self, "roll_deg", roll)
+        object.__setattr__(self, "twist_sign", int(self.twist_sign))
         object.__setattr__(self, "point_base_m", p)
         object.__setattr__(self, "approach_dir_base", a)
         object.__setattr__(self, "diameter_m", d)

@@ -30,6 +30,7 @@ __all__ = [
     "judge_pick",
     "pre_grasp_pose",
     "pull_pose",
+    "twist_angle",
 ]
 
 _POSITIVE = (
@@ -143,7 +144,9 @@ def grasp_pose(target: PickTarget) -> np.ndarray:
 
     Gripper x (the closing direction of the fingers) is horizontal, ``up x approach`` with base
     +z up, so that the fingers close across a hanging pedicel rather than along it; for a
-    vertical approach x is base +x. y = z x x completes the right-handed frame.
+    vertical approach x is base +x. y = z x x completes the right-handed frame. Then the frame
+    is turned by ``target.roll_deg`` about z and the TCP moved by ``target.grasp_offset_m``
+    along the turned y (the clearance planner's choices, default 0).
     """
     z = target.approach_dir_base
     up = np.array([0.0, 0.0, 1.0])
@@ -154,7 +157,15 @@ def grasp_pose(target: PickTarget) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
     T[:3, 3] = target.point_base_m
+    if target.roll_deg:
+        T = turn_about_z(T, target.roll_deg)
+    T[:3, 3] += target.grasp_offset_m * T[:3, 1]
     return T
+
+
+def twist_angle(target: PickTarget, config: PickConfig) -> float:
+    """The signed wrist turn of the twist and pull: ``config.twist_deg * target.twist_sign``."""
+    return float(config.twist_deg) * target.twist_sign
 
 
 def pre_grasp_pose(target: PickTarget, config: PickConfig | None = None) -> np.ndarray:

@@ -41,6 +41,7 @@ from pickpoint.robot.harvest.picking import (
     judge_pick,
     pre_grasp_pose,
     pull_pose,
+    twist_angle,
 )
 from pickpoint.robot.harvest.records import AttemptRecord
 
@@ -283,7 +284,7 @@ class PickPlanner:
         if self._opening(t) > self.gripper.max_width_m + 1e-12:
             need, have = self._opening(t), self.gripper.max_width_m
             ctx.fail("too_wide", f"needs {need:.3f} m open, gripper max {have:.3f} m: refused")
-        T_end = pull_pose(ctx.T_grasp, cfg.twist_deg, cfg.pull_m)
+        T_end = pull_pose(ctx.T_grasp, twist_angle(t, cfg), cfg.pull_m)
         poses = {"pre-grasp": ctx.T_pre, "grasp": ctx.T_grasp, "pull end": T_end}
         if t.kind == "bunch":
             del poses["pull end"]
@@ -353,10 +354,11 @@ class PickPlanner:
     def _twist_pull(self, ctx: _Attempt) -> State:
         cfg, n = self.config, self.config.pull_segments
         seq = cfg.twist_mode == "sequential"
+        twist = twist_angle(ctx.target, cfg)
         if seq:
             t0 = self._clock()
             share = cfg.twist_pull_timeout_s / 2
-            r = self.arm.rotate_wrist(cfg.twist_deg, cfg.twist_speed_deg_s, share)
+            r = self.arm.rotate_wrist(twist, cfg.twist_speed_deg_s, share)
             ctx.duration_s += r.duration_s
             if not r.reached or self._late(t0, share):
                 ctx.fail("timeout", f"twist: {r.reason or 'late'}")
@@ -367,7 +369,7 @@ class PickPlanner:
             if k > 1 and self._stop():
                 ctx.fail("obstacle_stop", f"stop requested during the pull ({k - 1}/{n})")
                 return State.GIVE_UP
-            T = pull_pose(ctx.T_grasp, cfg.twist_deg * (1.0 if seq else k / n), cfg.pull_m * k / n)
+            T = pull_pose(ctx.T_grasp, twist * (1.0 if seq else k / n), cfg.pull_m * k / n)
             timeout = cfg.twist_pull_timeout_s / (2 * n if seq else n)
             moved = self._move(ctx, T, cfg.pull_speed_m_s, timeout, "pull", "not_detached")
             if moved is None and ctx.cause == "not_detached":

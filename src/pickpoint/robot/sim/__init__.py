@@ -3,6 +3,6 @@ leaves and a two-finger gripper (:mod:`.mujoco_world`), and the protocol's ``Arm
 ``Gripper`` on top of it (:mod:`.mujoco_robot`). docs/robot.md, "The MuJoCo simulation"."""
 
 from pickpoint.robot.sim.mujoco_robot import MujocoArm, MujocoGripper
-from pickpoint.robot.sim.mujoco_world import HarvestWorld, SimFruit, SimLeaf
+from pickpoint.robot.sim.mujoco_world import HarvestWorld, SimFruit, SimLeaf, SimStem
 
-__all__ = ["HarvestWorld", "MujocoArm", "MujocoGripper", "SimFruit", "SimLeaf"]
+__all__ = ["HarvestWorld", "MujocoArm", "MujocoGripper", "SimFruit", "SimLeaf", "SimStem"]

@@ -20,6 +20,9 @@ def _cmd_harvest_sim(args: argparse.Namespace) -> int:
         method=args.method,
         seed=args.seed,
         progress=not args.quiet,
+        approach=args.approach,
+        weights=args.weights,
+        verbose=args.verbose,
     )
     per_run = result["per_run"]
     fruits = sum(r["fruits_with_picking_action"] for r in per_run)
@@ -42,7 +45,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Seed 002 §3.4 Table 4 in simulation: per run, N image acquisitions of "
         "synthetic fruit scenes, one pick (two attempts at most) of the closest fully exposed "
         "ripe fruit per acquisition with the MuJoCo arm and gripper, logged to DIR/harvest.db "
-        "and tabulated in DIR/table.md. Only --method oracle (ground-truth targets) is built.",
+        "and tabulated in DIR/table.md. Targets from the ground truth (oracle) or from the "
+        "shipped seed 002 detector on the rendered frame (ctd).",
     )
     p.add_argument("--out", required=True, help="output folder (must not hold a harvest.db)")
     p.add_argument("--runs", type=int, default=5, help="runs (sessions), default 5")
@@ -50,8 +54,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--method",
         default="oracle",
-        help="target source: oracle (ground truth); ctd / starbl are not built yet",
+        help="target source: oracle (ground truth) or ctd (the shipped YOLOv7-tiny-CTD model "
+        "on the rendered frame); starbl bunches need a cutting end effector, not simulated",
     )
+    p.add_argument(
+        "--approach",
+        default="clearance",
+        help="clearance (default: wrist roll, twist sense and grasp offset chosen from the "
+        "depth image) or straight (seed 002 as written: horizontal fingers, no check)",
+    )
+    p.add_argument("--weights", default=None, help="checkpoint for --method ctd (shipped)")
+    p.add_argument("--verbose", action="store_true", help="one line per acquisition")
     p.add_argument("--seed", type=int, default=0, help="scene and world seed (0)")
     p.add_argument("--quiet", action="store_true", help="no per-acquisition lines")
     p.set_defaults(func=_cmd_harvest_sim)

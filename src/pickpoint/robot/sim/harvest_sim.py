@@ -8,31 +8,22 @@ first failure, and counted fruits with a picking action, successes on the 1st at
 
 1. **Scene**: one fruit-task frame per acquisition from
    :class:`~pickpoint.data.synth.SceneGenerator` (default :class:`SynthParams`, generator seed
-   ``seed``, frame index ``run * 10_000 + acquisition``: every (run, acquisition) is its own
-   ``numpy.random.default_rng([seed, index])`` stream). Its ripe *labelled* fruits
-   (:func:`~pickpoint.data.fruit_task.fruit_targets`) are the fruits of the world.
-2. **Camera pose**: a fixed eye-in-hand viewing pose :data:`T_BASE_CAMERA`: camera centre at
-   base (0.10, 0, 0.30) m, optical axis (camera z) along base +x, camera x along base -y,
-   camera y (image down) along base -z. The synthetic vine stands 0.4-0.7 m deep, so the fruits
-   land 0.5-0.8 m in front of the base, inside the arm's reach shell (0.3-0.9 m).
-3. **World**: a :class:`~pickpoint.robot.sim.HarvestWorld` with those fruits (sphere radius
-   from the label, detachment thresholds from the world's seeded defaults: world seed
-   drawn from ``SeedSequence([seed, run, acquisition])``; nothing is tuned here).
-4. **Targets** (``method="oracle"``): :meth:`PickTarget.from_camera` built from the TRUE fruit
-   centres and diameters (``exposed`` = the label's ``fully_exposed``), so that perception
-   errors are out of the picture and only the mechanics count. Targets whose pre-grasp, grasp
-   or pull-end pose is outside the arm's workspace are not candidates.
-   :func:`~pickpoint.robot.harvest.picking.choose_target` takes the closest exposed one;
-   :meth:`PickPlanner.pick` makes one or two attempts on it (one target per acquisition).
-5. **Log**: ``out_dir/harvest.db`` (:class:`~pickpoint.robot.harvest.log.HarvestLog`), one
-   session per run (``method="oracle"``), every frame with ``T_BASE_CAMERA``, its candidate
-   targets and the attempts. An acquisition without a reachable exposed ripe fruit is a frame
-   with no attempt. ``out_dir/table.md``: Table 4 per run, mean ± std, failure causes, max finger
-   force, simulated time per cycle, wall time (:mod:`pickpoint.robot.harvest.report`).
+   ``seed``, frame index ``run * FRAME_STRIDE + acquisition``: every (run, acquisition) is its
+   own ``numpy.random.default_rng([seed, index])`` stream), seen from the fixed viewing pose
+   :data:`~pickpoint.robot.sim.acquisition.T_BASE_CAMERA`.
+2. **Perceive, choose, build, pick**: :func:`~pickpoint.robot.sim.acquisition.run_acquisition`
+   - targets from the ground truth (``oracle``) or from the shipped detector on the rendered
+   frame (``ctd``, :mod:`~pickpoint.robot.sim.perceive`); the approach (``clearance``: ours,
+   ``straight``: the seed as written); the MuJoCo world of the same scene; one or two attempts.
+   World seeds come from ``SeedSequence([seed, run, acquisition])``.
+3. **Re-perceive**: the next acquisition is a new view (a new frame), as in seed 002, where the
+   platform takes a new image after each pick; the retry of a failed first attempt uses the
+   same coordinates (§3.4), not a new image.
+4. **Log**: ``out_dir/harvest.db`` (:class:`~pickpoint.robot.harvest.log.HarvestLog`), one
+   session per run, every frame with ``T_BASE_CAMERA``, its candidate targets and the attempts;
+   ``out_dir/table.md`` (:mod:`~pickpoint.robot.sim.harvest_table`) and ``summary.json``.
 
-Perception in the loop (``ctd``, ``starbl``: detections from the rendered frame instead of
-the labels) is not built yet: any other method raises ConfigError. Deterministic by ``seed``
-(MuJoCo is deterministic on one machine).
+Deterministic by ``seed`` (MuJoCo is deterministic on one machine).
 """
 
 from __future__ import annotations
@@ -46,31 +37,30 @@ from typing import Any
 import numpy as np
 
 from pickpoint.errors import ConfigError
+from pickpoint.robot.sim.acquisition import APPROACHES, T_BASE_CAMERA
 
 __all__ = ["FRAME_STRIDE", "METHODS", "T_BASE_CAMERA", "run_harvest_sim"]
 
-#: Methods :func:`run_harvest_sim` runs (perception in the loop is not built yet).
-METHODS = ("oracle",)
+#: Target sources: the ground truth, and the detectors that run in the loop.
+METHODS = ("oracle", "ctd")
 #: Frame index of (run r, acquisition k) = r * FRAME_STRIDE + k.
 FRAME_STRIDE = 10_000
-
-#: The fixed eye-in-hand viewing pose (base <- camera): see the module docstring, step 2.
-T_BASE_CAMERA = np.array(
-    [
-        [0.0, 0.0, 1.0, 0.10],
-        [-1.0, 0.0, 0.0, 0.0],
-        [0.0, -1.0, 0.0, 0.30],
-        [0.0, 0.0, 0.0, 1.0],
-    ]
-)
+#: Per-run counters of summary.json, beside Table 4's columns.
+COUNTERS = ("fruits_with_picking_action", "successes_1st_attempt", "successes_within_two",
+            "no_target", "blocked", "missed_detection", "acquisitions_with_truth",
+            "wrong_target", "grasped_other")  # fmt: skip
 
 
-def _check(runs: int, acquisitions: int, method: str, seed: int) -> None:
+def _check(runs: int, acquisitions: int, method: str, seed: int, approach: str) -> None:
     if method not in METHODS:
         raise ConfigError(
-            f"harvest-sim: method {method!r} is not available: perception in the loop (ctd, "
-            "starbl) is not built yet; only 'oracle' (ground-truth targets) runs"
+            f"harvest-sim: method {method!r} is not available; choose one of "
+            f"{', '.join(METHODS)} (starbl's bunches need a cutting end effector in the "
+            "simulator, which is not built: docs/robot.md)"
         )
+    if approach not in APPROACHES:
+        raise ConfigError(f"harvest-sim: approach {approach!r} is not one of "
+                          f"{', '.join(APPROACHES)}")  # fmt: skip
     for name, v, hi in (("runs", runs, 1000), ("acquisitions", acquisitions, FRAME_STRIDE)):
         if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= hi:
             raise ConfigError(f"harvest-sim: {name} must be an int in [1, {hi}], got {v!r}")
@@ -82,110 +72,30 @@ def _world_seed(seed: int, run: int, k: int) -> int:
     return int(np.random.SeedSequence([seed, run, k]).generate_state(1)[0])
 
 
-def _to_base(p_cam) -> np.ndarray:
-    return T_BASE_CAMERA[:3, :3] @ np.asarray(p_cam, dtype=np.float64) + T_BASE_CAMERA[:3, 3]
+def _count(stats: Counter, res: dict[str, Any], method: str) -> None:
+    recs = res["records"]
+    stats["acquisitions_with_truth"] += res["truth_exposed_in_reach"] > 0
+    if res["chosen"] is None:
+        stats["blocked" if res["blocked"] else "no_target"] += 1
+        exposed = any(t.exposed for t in res["candidates"])
+        if method != "oracle" and res["truth_exposed_in_reach"] > 0 and not exposed:
+            stats["missed_detection"] += 1
+        return
+    stats["wrong_target"] += res["target_fruit"] != "ripe"
+    stats["grasped_other"] += res["grasped"] == "other"
+    if recs:
+        stats["fruits_with_picking_action"] += 1
+        ok = [x.attempt for x in recs if x.success]
+        stats["successes_1st_attempt"] += ok == [1]
+        stats["successes_within_two"] += bool(ok)
 
 
-def _in_reach(arm, target, config) -> bool:
-    from pickpoint.robot.harvest.picking import grasp_pose, pre_grasp_pose, pull_pose
-
-    T = grasp_pose(target)
-    poses = (pre_grasp_pose(target, config), T, pull_pose(T, config.twist_deg, config.pull_m))
-    return all(arm.workspace_contains(P) for P in poses)
-
-
-def _acquisition(frame, params, world_seed: int, config) -> dict[str, Any]:
-    """Build the world of one frame and pick its chosen target: a dict with the candidates,
-    the chosen index (or None) and the attempt records."""
-    from pickpoint.data.fruit_task import fruit_targets
-    from pickpoint.robot.harvest.interfaces import PickTarget
-    from pickpoint.robot.harvest.picking import choose_target
-    from pickpoint.robot.harvest.planner import PickPlanner
-    from pickpoint.robot.sim import HarvestWorld, MujocoArm, MujocoGripper, SimFruit
-
-    ripe = [t for t in fruit_targets(frame, params) if t.labelled]
-    centres = [_to_base(t.fruit.center_xyz_m) for t in ripe]
-    out: dict[str, Any] = {"fruits": len(ripe), "candidates": [], "chosen": None, "records": []}
-    if not ripe:
-        return out
-    world = HarvestWorld(
-        [
-            SimFruit(tuple(c), radius_m=float(t.fruit.radius_m))
-            for c, t in zip(centres, ripe, strict=True)
-        ],
-        seed=world_seed,
-    )
-    arm, gripper = MujocoArm(world), MujocoGripper(world)
-    targets = [
-        PickTarget.from_camera(
-            i,
-            "fruit",
-            world.fruit_pose(i)[:3, 3],
-            T_BASE_CAMERA,
-            diameter_m=2.0 * float(t.fruit.radius_m),
-            exposed=bool(t.fully_exposed),
-            score=1.0,
-        )  # fmt: skip
-        for i, t in enumerate(ripe)
-    ]
-    cands = [t for t in targets if _in_reach(arm, t, config)]
-    out["candidates"] = cands
-    chosen = choose_target(cands, T_BASE_CAMERA)
-    if chosen is None:
-        return out
-    out["chosen"] = cands.index(chosen)
-    out["records"] = PickPlanner(arm, gripper, config).pick(chosen)
-    out["sim_time_s"] = world.time_s
-    return out
-
-
-def _table_md(log, wall_s: float, meta: dict[str, Any]) -> tuple[str, dict[str, Any]]:
-    from pickpoint.robot.harvest.report import sessions_table, to_markdown
-
-    table = sessions_table(log)
-    s = table["summary"]
-    rows = table["rows"]
-    cycles = [r["mean_cycle_time_s"] for r in rows if r["mean_cycle_time_s"] is not None]
-    unpicked: Counter[str] = Counter()
-    for r in rows:
-        unpicked.update(r["unpicked_by_cause"])
-    lines = [
-        f"# harvest-sim: seed 002 §3.4 Table 4, method {meta['method']}",
-        "",
-        f"{meta['runs']} run(s) x {meta['acquisitions']} image acquisitions, seed "
-        f"{meta['seed']}; targets from the ground truth (oracle: no perception errors).",
-        "",
-        "| Run | Fruits with picking action | Successes on 1st attempt | Successes on 2nd "
-        "attempt (cumulative) | Success rate with two attempts (%) |",
-        "|---|---|---|---|---|",
-    ]
-    for k, r in enumerate(rows, 1):
-        rate = "–" if r["success_rate_pct"] is None else f"{r['success_rate_pct']:.1f}"
-        cells = (k, r["fruits_with_picking_action"], r["successes_1st_attempt"],
-                 r["successes_within_two"], rate)  # fmt: skip
-        lines.append("| " + " | ".join(str(c) for c in cells) + " |")
-    mean, std = s["mean_success_rate_pct"], s["std_success_rate_pct"]
-    spread = "–" if mean is None else f"{mean:.1f}" + ("" if std is None else f" ± {std:.1f}")
-    fmax = s["max_force_n"]
-    lines += [
-        "",
-        f"- Success rate with two attempts, mean ± std over runs: {spread} %; pooled "
-        f"{s['pooled_success_rate_pct'] or 0.0:.1f} % ({s['successes_within_two']} of "
-        f"{s['fruits_with_picking_action']}; {s['successes_1st_attempt']} on the 1st attempt).",
-        f"- Acquisitions without a reachable, fully exposed ripe fruit (frame, no attempt): "
-        f"{meta['no_target']} of {meta['runs'] * meta['acquisitions']}.",
-        f"- Max finger force: {'–' if fmax is None else f'{fmax:.2f}'} N (cap 10 N).",
-        f"- Simulated time per picking cycle (one target, 1-2 attempts): "
-        f"{(sum(cycles) / len(cycles)) if cycles else 0.0:.2f} s mean.",
-        f"- Never picked, by the cause of the last attempt: "
-        f"{', '.join(f'{c} {n}' for c, n in unpicked.items()) or 'none'}.",
-        f"- Wall time: {wall_s:.1f} s.",
-        "",
-        "## Per session (pickpoint report)",
-        "",
-        to_markdown(table),
-    ]
-    return "\n".join(lines), table
+def _line(r: int, runs: int, k: int, n: int, res: dict[str, Any]) -> str:
+    recs = res["records"]
+    how = ("blocked" if res["blocked"] else "no target") if not recs else " ".join(
+        "ok" if x.success else str(x.cause) for x in recs)  # fmt: skip
+    return (f"run {r + 1}/{runs} acquisition {k + 1}/{n}: {res['truth']} ripe, "
+            f"{res['targets']} targets, {len(res['candidates'])} in reach: {how}")  # fmt: skip
 
 
 def run_harvest_sim(
@@ -195,80 +105,81 @@ def run_harvest_sim(
     method: str = "oracle",
     seed: int = 0,
     progress: bool = True,
+    approach: str = "clearance",
+    weights: str | Path | None = None,
+    verbose: bool = False,
 ) -> dict[str, Any]:
-    """Run the closed loop (module docstring) and write ``harvest.db`` and ``table.md``.
+    """Run the closed loop (module docstring) and write ``harvest.db``, ``table.md`` and
+    ``summary.json`` into ``out_dir``.
 
-    Returns ``{"db", "table_md", "table"`` (:func:`sessions_table`), ``"method", "runs",
-    "acquisitions", "seed", "no_target"``, ``"per_run"``: per run ``{"session",
-    "fruits_with_picking_action", "successes_1st_attempt", "successes_within_two",
-    "no_target"}``, ``"wall_s"``}``. ``out_dir`` must not hold a
-    ``harvest.db`` already (ConfigError): a rerun would mix sessions.
+    Returns ``{"db", "table_md", "table"`` (:func:`sessions_table`), ``"method", "approach",
+    "runs", "acquisitions", "seed"``, the summed :data:`COUNTERS`, ``"per_run"`` (the counters
+    per run with its ``"session"``), ``"perception_s", "wall_s"}``. ``out_dir`` must not hold a
+    ``harvest.db`` already (ConfigError): a rerun would mix sessions. ``progress``: a bar on a
+    terminal; ``verbose``: one line per acquisition.
     """
-    _check(runs, acquisitions, method, seed)
+    _check(runs, acquisitions, method, seed, approach)
     from pickpoint.data.synth import SceneGenerator, SynthParams
+    from pickpoint.progress import progress as bar_of
+    from pickpoint.progress import write
     from pickpoint.robot.harvest.log import HarvestLog
     from pickpoint.robot.harvest.log_schema import TargetRow
     from pickpoint.robot.harvest.picking import PickConfig
+    from pickpoint.robot.sim.acquisition import run_acquisition
+    from pickpoint.robot.sim.harvest_table import table_markdown
 
     out = Path(out_dir)
     db = out / "harvest.db"
     if db.exists():
         raise ConfigError(f"harvest-sim: {db} exists; give a new --out folder")
+    perceive = None
+    if method != "oracle":
+        from pickpoint.robot.sim.perceive import LoopPerception
+
+        perceive = LoopPerception(method, T_BASE_CAMERA, weights)
     out.mkdir(parents=True, exist_ok=True)
     params, config = SynthParams(), PickConfig()
     gen = SceneGenerator(params, seed)
     t0 = time.perf_counter()
     per_run: list[dict[str, Any]] = []
+    bar = bar_of(runs * acquisitions, "harvest-sim", enabled=progress, unit="acquisition")
     with HarvestLog(db) as log:
         for r in range(runs):
             sid = log.start_session(
-                "oracle", seed=seed,
+                method, seed=seed,
                 config={"run": r, "acquisitions": acquisitions, "frame_stride": FRAME_STRIDE,
-                        "T_base_camera": T_BASE_CAMERA.tolist()},
+                        "approach": approach, "T_base_camera": T_BASE_CAMERA.tolist()},
                 note=f"harvest-sim run {r + 1} of {runs}",
             )  # fmt: skip
-            stats = Counter()
+            stats: Counter[str] = Counter({c: 0 for c in COUNTERS})
             for k in range(acquisitions):
-                index = r * FRAME_STRIDE + k
-                frame = gen.frame(index)
-                res = _acquisition(frame, params, _world_seed(seed, r, k), config)
+                frame = gen.frame(r * FRAME_STRIDE + k)
+                res = run_acquisition(frame, params, _world_seed(seed, r, k), config, method,
+                                      approach, perceive)  # fmt: skip
                 row = log.add_frame(sid, frame.frame_id, float(k), T_BASE_CAMERA)
                 trows = log.add_targets(row, [
-                    TargetRow(i, "fruit", 1.0, tuple(float(v) for v in t.point_base_m),
-                              float(t.diameter_m))
+                    TargetRow(i, "fruit", float(t.score),
+                              tuple(float(v) for v in t.point_base_m), float(t.diameter_m))
                     for i, t in enumerate(res["candidates"])
                 ])  # fmt: skip
-                recs = res["records"]
-                if res["chosen"] is None:
-                    stats["no_target"] += 1
-                for rec in recs:
+                for rec in res["records"]:
                     log.add_attempt(sid, rec, target_row=trows[res["chosen"]])
-                if recs:
-                    stats["fruits_with_picking_action"] += 1
-                    ok = [x.attempt for x in recs if x.success]
-                    stats["successes_1st_attempt"] += ok == [1]
-                    stats["successes_within_two"] += bool(ok)
-                if progress:
-                    how = "no target" if not recs else " ".join(
-                        "ok" if x.success else str(x.cause) for x in recs)  # fmt: skip
-                    print(f"run {r + 1}/{runs} acquisition {k + 1}/{acquisitions}: "
-                          f"{res['fruits']} ripe, {len(res['candidates'])} in reach: {how}",
-                          flush=True)  # fmt: skip
+                _count(stats, res, method)
+                bar.update()
+                if verbose:
+                    write(_line(r, runs, k, acquisitions, res))
             log.end_session(sid)
-            per_run.append({"session": sid, "no_target": 0, **stats})
+            per_run.append({"session": sid, **stats})
+        bar.close()
         wall = time.perf_counter() - t0
-        meta = {"method": method, "runs": runs, "acquisitions": acquisitions, "seed": seed,
-                "no_target": sum(p["no_target"] for p in per_run)}  # fmt: skip
-        text, table = _table_md(log, wall, meta)
+        totals = {c: sum(p[c] for p in per_run) for c in COUNTERS}
+        meta = {"method": method, "approach": approach, "runs": runs,
+                "acquisitions": acquisitions, "seed": seed, **totals,
+                "perception_s": perceive.seconds if perceive else 0.0}  # fmt: skip
+        text, table = table_markdown(log, wall, meta)
     (out / "table.md").write_text(text, encoding="utf-8")
     summary = {**meta, "per_run": per_run, "wall_s": wall}
     (out / "summary.json").write_text(
         json.dumps(summary, indent=2, default=float), encoding="utf-8"
     )
-    if progress:
-        s = table["summary"]
-        rate = s["pooled_success_rate_pct"]
-        print(f"harvest-sim: {s['successes_within_two']} of {s['fruits_with_picking_action']} "
-              f"picked within two attempts ({'–' if rate is None else f'{rate:.1f}'} %), "
-              f"{wall:.1f} s wall; wrote {db} and {out / 'table.md'}", flush=True)  # fmt: skip
     return {"db": db, "table_md": out / "table.md", "table": table, **summary}

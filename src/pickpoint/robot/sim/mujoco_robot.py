@@ -7,7 +7,8 @@ docs/robot.md, "The MuJoCo simulation", has the long form.
 * :class:`MujocoArm` moves the mocap hand on a straight line at the commanded speed, slerping
   the orientation over the same time (a rotation alone at ``rotation_speed_deg_s``). It stops
   with ``contact=True`` when a hand geom pushes into anything other than the target fruit (the
-  fruit nearest the start or end TCP of the motion, or one held between the pads), and when the
+  fruit nearest the start or end TCP of the motion, or one held between the pads) - a
+  neighbouring fruit only once the contact force reaches ``push_force_n`` - and when the
   wrist force along the approach axis (the pads' contact forces on the fruits, i.e. a wrist
   force sensor) reaches ``stall_force_n`` (a pull held back by the pedicel). Workspace: a shell
   of ``reach_m = (0.3, 0.9)`` metres about the base origin.
@@ -50,6 +51,10 @@ class MujocoArm:
         stall_force_n: wrist force along the approach axis that stops a motion, newtons.
         target_radius_m: a fruit whose centre is this close to the start or end TCP of a motion
             is its target (contact with it is not a collision), metres.
+        push_force_n: a neighbouring fruit still on its pedicel may be pushed aside with a
+            contact force below this (newtons): cherry tomatoes hang on pedicels a few
+            centimetres long and swing away from a finger, as in seed 002's trusses; at or
+            above it, or any contact with the plant (stems, stalks, leaves), is a collision.
 
     Attributes:
         moves: motion calls so far; last_contact: what stopped the last motion ("" if none);
@@ -63,12 +68,14 @@ class MujocoArm:
         rotation_speed_deg_s: float = 90.0,
         stall_force_n: float = 8.0,
         target_radius_m: float = 0.03,
+        push_force_n: float = 2.0,
     ) -> None:
         self.world = world
         self.reach_m = (float(reach_m[0]), float(reach_m[1]))
         self.rotation_speed_deg_s = check_positive(rotation_speed_deg_s, "rotation_speed_deg_s")
         self.stall_force_n = check_positive(stall_force_n, "stall_force_n")
         self.target_radius_m = float(target_radius_m)
+        self.push_force_n = check_positive(push_force_n, "push_force_n")
         self.moves = 0
         self.last_contact = ""
         self.contacts: list[str] = []
@@ -128,6 +135,10 @@ class MujocoArm:
                     pull += sign * (frame.T @ f6[:3])  # force of the hand on the fruit, world
                 continue
             n = np.asarray(c.frame[:3])  # from geom1 to geom2
+            if fruit is not None and w.fruit_attached(fruit):  # a neighbour on its pedicel
+                mujoco.mj_contactForce(m, d, k, f6)
+                if abs(float(f6[0])) < self.push_force_n:  # pushed aside, not a collision
+                    continue
             if sign * float(n @ v) > 1e-6:  # the hand moves into it
                 name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, other) or f"geom {other}"
                 return f"contact with {name}"

@@ -15,7 +15,10 @@ Model (metres, newtons, seconds, kilograms; base frame = MuJoCo world frame, z u
   twist (the largest rotation angle from its rest orientation so far, degrees). When the twist
   has exceeded ``detach_twist_deg`` AND the tension exceeds ``detach_force_n`` it deactivates
   the constraint (``data.eq_active[i] = 0``): the fruit is off and falls or stays in the grip.
-* **Leaves**: thin static boxes (obstacles).
+* **Plant** (obstacles): leaves as thin static boxes (:class:`SimLeaf`), stems, petioles and
+  the bunches' stalks as static capsules (:class:`SimStem`). They are rigid - a conservative
+  stand-in for soft foliage - and collide with the hand only (collision bits: hand 1, fruit 2,
+  plant 4; a fruit resting against a leaf of the generated scene is not pushed).
 * **Gripper**: a free body ``hand`` welded (a stiff ``weld`` equality) to the mocap body
   ``target`` that the arm moves, so that the hand has real velocities and its contacts real
   friction (a mocap body itself teleports: zero velocity, no friction drag). Its frame is the
@@ -38,8 +41,9 @@ import mujoco
 import numpy as np
 
 from pickpoint.errors import ConfigError
+from pickpoint.robot.harvest.geometry import DEFAULT_GRIPPER
 
-__all__ = ["PEDICEL_STIFFNESS_N_M", "HarvestWorld", "SimFruit", "SimLeaf"]
+__all__ = ["PEDICEL_STIFFNESS_N_M", "HarvestWorld", "SimFruit", "SimLeaf", "SimStem"]
 
 #: Target spring rate of the pedicel constraint (N/m): ~7 N after a 7.5 cm pull.
 PEDICEL_STIFFNESS_N_M = 100.0
@@ -49,8 +53,11 @@ _PEDICEL_IMP = 0.9
 TWIST_RANGE_DEG = (40.0, 70.0)
 FORCE_RANGE_N = (1.5, 3.0)
 
-_PAD_HALF = (0.004, 0.010, 0.0375)  # finger pad box half sizes (x thickness, y width, z length)
-_PAD_Z = -0.0225  # pad centre along z: the pad spans z in [-0.06, 0.015]
+_PAD_HALF = DEFAULT_GRIPPER.pad_half_m  # (x thickness, y width, z length) half sizes
+_PAD_Z = DEFAULT_GRIPPER.pad_z_m  # pad centre along z: the pad spans z in [-0.06, 0.015]
+#: contype / conaffinity bits: the hand touches fruits and plant, fruits touch each other.
+_HAND, _FRUIT, _PLANT = 1, 2, 4
+_PALM = DEFAULT_GRIPPER.palm_half_m
 
 
 @dataclass(frozen=True)
@@ -101,6 +108,22 @@ class SimLeaf:
     rotation: np.ndarray = field(default_factory=lambda: np.eye(3), repr=False)
 
 
+@dataclass(frozen=True)
+class SimStem:
+    """A static capsule (a stem, petiole or bunch stalk): end points (3,) m, radius m."""
+
+    a_m: tuple[float, float, float]
+    b_m: tuple[float, float, float]
+    radius_m: float = 0.005
+
+    def __post_init__(self) -> None:
+        a, b = np.asarray(self.a_m, dtype=float), np.asarray(self.b_m, dtype=float)
+        if a.shape != (3,) or b.shape != (3,) or not np.all(np.isfinite(np.r_[a, b])):
+            raise ConfigError(f"SimStem ends must be 3 finite metres, got {self.a_m}, {self.b_m}")
+        if not 0.0 < self.radius_m < 0.1:
+            raise ConfigError(f"SimStem.radius_m must be in (0, 0.1) m, got {self.radius_m!r}")
+
+
 def _quat(R: np.ndarray) -> np.ndarray:
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).ravel())
@@ -117,6 +140,7 @@ class HarvestWorld:
     Args:
         fruits: the :class:`SimFruit` list (index = fruit id).
         leaves: :class:`SimLeaf` obstacles.
+        stems: :class:`SimStem` obstacles.
         seed: seeds the thresholds a fruit leaves as None.
         timestep: physics step, seconds (0.002).
         max_width_m: widest finger opening, metres (the gripper's ``max_width_m``).
@@ -135,6 +159,7 @@ class HarvestWorld:
         fruits: list[SimFruit] | tuple[SimFruit, ...],
         leaves: list[SimLeaf] | tuple[SimLeaf, ...] = (),
         seed: int = 0,
+        stems: list[SimStem] | tuple[SimStem, ...] = (),
         timestep: float = 0.002,
         max_width_m: float = 0.08,
         sensor_range_n: float = 20.0,
@@ -156,7 +181,7 @@ class HarvestWorld:
                 )
             )
         self.fruits: list[SimFruit] = filled
-        self.leaves = list(leaves)
+        self.leaves, self.stems = list(leaves), list(stems)
         self.max_width_m, self.sensor_range_n = float(max_width_m), float(sensor_range_n)
         if hand_pose is None:
             hand_pose = np.eye(4)
@@ -191,16 +216,20 @@ class HarvestWorld:
             m.sensor_adr[mujoco.mj_name2id(m, name.mjOBJ_SENSOR, n)] for n in ("touch_l", "touch_r")
         ]
         self.fruit_qadr = [m.jnt_qposadr[m.body_jntadr[b]] for b in self.fruit_body]
-        self._rest_quat = [self.data.qpos[a + 3 : a + 7].copy() for a in self.fruit_qadr]
-        self.max_twist_deg = [0.0] * len(filled)
-        self.tension_n = [0.0] * len(filled)
+        n = len(filled)
+        self._eq_ids = np.asarray(self.fruit_eq, dtype=np.int64)
+        self._quat_idx = np.asarray(self.fruit_qadr, dtype=np.int64)[:, None] + np.arange(3, 7)
+        self._rest = self.data.qpos[self._quat_idx].copy()
+        self._thr_twist = np.array([f.detach_twist_deg for f in filled], dtype=np.float64)
+        self._thr_force = np.array([f.detach_force_n for f in filled], dtype=np.float64)
+        self._twist, self._tension = np.zeros(n), np.zeros(n)
         half = self.max_width_m / 2
         self.data.ctrl[:] = half
         self.data.qpos[self.finger_qadr] = half
         self.set_finger_force_limit(sensor_range_n)
         mujoco.mj_forward(self.model, self.data)
         self.step(int(round(settle_s / timestep)))
-        self.max_twist_deg = [0.0] * len(filled)
+        self._twist = np.zeros(n)
 
     # -- model ----------------------------------------------------------------------------------
     def _mjcf(self, dt: float, T: np.ndarray) -> str:
@@ -213,6 +242,7 @@ class HarvestWorld:
             fruits.append(
                 f'<body name="fruit{i}" pos="{_v(f.centre_m)}"><freejoint/>'
                 f'<geom name="fruit{i}" type="sphere" size="{f.radius_m:.9g}" '
+                f'contype="{_FRUIT}" conaffinity="{_FRUIT | _HAND}" '
                 f'mass="{f.mass_kg:.9g}" friction="{f.friction:.9g} 0.005 0.0001"/></body>'
             )
             eqs.append(
@@ -221,8 +251,15 @@ class HarvestWorld:
             )
         leaves = [
             f'<geom name="leaf{j}" type="box" size="{_v(lf.half_size_m)}" pos="{_v(lf.centre_m)}" '
-            f'quat="{_v(_quat(lf.rotation))}" rgba="0.2 0.6 0.2 1"/>'
+            f'quat="{_v(_quat(lf.rotation))}" rgba="0.2 0.6 0.2 1" contype="{_PLANT}" '
+            f'conaffinity="{_HAND}"/>'
             for j, lf in enumerate(self.leaves)
+        ]
+        leaves += [
+            f'<geom name="stem{j}" type="capsule" fromto="{_v(st.a_m)} {_v(st.b_m)}" '
+            f'size="{st.radius_m:.9g}" rgba="0.2 0.4 0.1 1" contype="{_PLANT}" '
+            f'conaffinity="{_HAND}"/>'
+            for j, st in enumerate(self.stems)
         ]
 
         def finger(side: str, sgn: int) -> str:
@@ -231,7 +268,8 @@ class HarvestWorld:
                 f'<joint name="finger_{side}" type="slide" axis="{sgn} 0 0" range="0 {half:.9g}" '
                 f'damping="8" armature="0.01"/>'
                 f'<geom name="pad_{side}" type="box" size="{px} {py} {pz}" '
-                f'pos="{sgn * px} 0 {_PAD_Z}" mass="0.02"/>'
+                f'pos="{sgn * px} 0 {_PAD_Z}" mass="0.02" contype="{_HAND}" '
+                f'conaffinity="{_FRUIT | _PLANT}"/>'
                 f'<site name="pad_{side}" type="box" size="{px + 0.002} {py + 0.001} 0.016" '
                 f'pos="{sgn * (px - 0.001)} 0 0"/></body>'
             )
@@ -245,7 +283,9 @@ class HarvestWorld:
     <body name="hand" pos="{_v(T[:3, 3])}" quat="{_v(_quat(T[:3, :3]))}" gravcomp="1">
       <freejoint/>
       <inertial pos="0 0 -0.06" mass="0.5" diaginertia="0.001 0.001 0.001"/>
-      <geom name="palm" type="box" size="{half + 0.01:.9g} 0.015 0.006" pos="0 0 -0.066"/>
+      <geom name="palm" type="box" size="{half + 0.01:.9g} {_PALM[1]:.9g} {_PALM[2]:.9g}"
+            pos="0 0 {DEFAULT_GRIPPER.palm_z_m:.9g}" contype="{_HAND}"
+            conaffinity="{_FRUIT | _PLANT}"/>
       {finger("l", 1)}
       {finger("r", -1)}
     </body>
@@ -346,21 +386,31 @@ class HarvestWorld:
             self._detach()
 
     def _detach(self) -> None:
+        """The detachment model (module docstring), vectorised over the fruits."""
         d = self.data
+        active = d.eq_active[self._eq_ids].astype(bool)
+        if not active.any():
+            return
         nefc = d.nefc
-        eq_rows = d.efc_type[:nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
-        q = np.zeros(4)
-        for i, eq in enumerate(self.fruit_eq):
-            if not d.eq_active[eq]:
-                continue
-            rows = eq_rows & (d.efc_id[:nefc] == eq)
-            self.tension_n[i] = float(np.linalg.norm(d.efc_force[:nefc][rows]))
-            a = self.fruit_qadr[i]
-            mujoco.mju_negQuat(q, self._rest_quat[i])
-            rel = np.zeros(4)
-            mujoco.mju_mulQuat(rel, q, d.qpos[a + 3 : a + 7])
-            twist = math.degrees(2.0 * math.acos(min(1.0, abs(float(rel[0])))))
-            self.max_twist_deg[i] = max(self.max_twist_deg[i], twist)
-            f = self.fruits[i]
-            if self.max_twist_deg[i] > f.detach_twist_deg and self.tension_n[i] > f.detach_force_n:
-                d.eq_active[eq] = 0
+        rows = d.efc_type[:nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+        ids, force = d.efc_id[:nefc][rows], d.efc_force[:nefc][rows]
+        sq = np.bincount(ids, weights=force * force, minlength=self.model.neq)
+        tension = np.sqrt(sq[self._eq_ids])
+        q = d.qpos[self._quat_idx]  # (n, 4) current orientations
+        dot = np.abs(np.einsum("ij,ij->i", q, self._rest))  # w of rest^-1 * q, unit quaternions
+        twist = np.degrees(2.0 * np.arccos(np.minimum(1.0, dot)))
+        self._twist = np.where(active, np.maximum(self._twist, twist), self._twist)
+        self._tension = np.where(active, tension, self._tension)
+        off = active & (self._twist > self._thr_twist) & (self._tension > self._thr_force)
+        for i in np.flatnonzero(off):
+            d.eq_active[self.fruit_eq[i]] = 0
+
+    @property
+    def max_twist_deg(self) -> list[float]:
+        """Per fruit, the largest twist from its rest orientation so far, degrees."""
+        return [float(v) for v in self._twist]
+
+    @property
+    def tension_n(self) -> list[float]:
+        """Per fruit, the pedicel tension at the last step (the last while attached), newtons."""
+        return [float(v) for v in self._tension]
