@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench lint venv browser clean default-model ctd-model tmppd-model scm-model
+.PHONY: demo test bench lint venv system-deps clean default-model ctd-model tmppd-model scm-model
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -12,19 +12,22 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	@touch $(STAMP)
 
-venv: $(STAMP) browser
+venv: $(STAMP) system-deps
 
-# Debian's Chromium for the operator page's browser test (tests/serve/test_page_browser.py);
-# Playwright's own browser download is never used. Idempotent: installs only when missing
-# (as root, or through sudo).
-browser:
-	@test -x /usr/bin/chromium || { S=$$([ "$$(id -u)" = 0 ] || echo sudo); \
-	    $$S apt-get update && $$S env DEBIAN_FRONTEND=noninteractive apt-get install -y chromium; }
+# Debian packages the tests need: Chromium for the operator page's browser test
+# (tests/serve/test_page_browser.py; Playwright's own browser download is never used) and OSMesa
+# for MuJoCo's offscreen pictures (pickpoint.robot.sim.strip). Idempotent: installs only what is
+# missing (as root, or through sudo).
+DEBS := chromium libosmesa6
+system-deps:
+	@missing=$$(for p in $(DEBS); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then S=$$([ "$$(id -u)" = 0 ] || echo sudo); \
+	    $$S apt-get update && $$S env DEBIAN_FRONTEND=noninteractive apt-get install -y $$missing; fi
 
 demo: $(STAMP)
 	$(BIN)/pickpoint demo
 
-test: $(STAMP) browser
+test: $(STAMP) system-deps
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

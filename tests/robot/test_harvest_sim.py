@@ -14,12 +14,32 @@ from pickpoint.errors import ConfigError  # noqa: E402
 from pickpoint.robot.harvest.log import HarvestLog  # noqa: E402
 from pickpoint.robot.sim.harvest_sim import run_harvest_sim  # noqa: E402
 
-N = 3
+N = 4
 
 
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
-    return run_harvest_sim(tmp_path_factory.mktemp("a"), runs=1, acquisitions=N, progress=False)
+    return run_harvest_sim(tmp_path_factory.mktemp("a"), runs=1, acquisitions=N, progress=False,
+                           strip=True)  # fmt: skip
+
+
+def test_strip_shows_the_camera_view_and_every_step_of_the_first_success(sim):
+    import cv2
+
+    from pickpoint.robot.sim.strip import PANEL
+
+    img = cv2.imread(str(sim["db"].parent / "strip.png"))
+    assert img is not None and img.shape[1] == 4 * PANEL[0] and img.shape[0] % PANEL[1] == 0
+    with HarvestLog(sim["db"], create=False) as log:
+        first = next(r for r in log.attempts(1) if r.success)
+    assert first.attempt == 1  # one attempt: pregrasp open approach grip twist check retreat
+    panels = 2 + 7  # camera view, start, one per step
+    rows = img.shape[0] // PANEL[1]
+    assert rows == -(-panels // 4)
+    last = img[(rows - 1) * PANEL[1] :, (panels - 1) % 4 * PANEL[0] :][:, : PANEL[0]]
+    assert last.std() > 5  # a picture, not the blank filler
+    filler = img[(rows - 1) * PANEL[1] :, -PANEL[0] :]
+    assert (filler == 255).all()
 
 
 def test_log_holds_one_session_of_three_frames(sim):

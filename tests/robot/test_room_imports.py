@@ -26,6 +26,7 @@ CLOSED_LOOP = {
     "acquisition.py": {"pickpoint.data"},
     "scene_world.py": {"pickpoint.data"},
     "perceive.py": {"pickpoint.pipeline"},
+    "strip.py": {"pickpoint.data"},
 }
 
 

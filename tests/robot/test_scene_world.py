@@ -40,17 +40,19 @@ def test_every_fruit_near_the_point_is_built_at_its_label_centre(frame):
     assert objs.kinds["fruit"] == len(expect) and objs.stems and objs.kinds.get("stem", 0) >= 0
 
 
-def test_a_flat_leaflet_becomes_eight_boxes_in_its_plane():
+def test_a_flat_leaflet_becomes_twelve_boxes_inside_its_outline():
     lf = Leaflet(0, np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), 0.08, 0.02)
     boxes = _leaflet_boxes(lf, np.eye(4))
-    assert len(boxes) == 8
+    assert len(boxes) == 12
     assert all(abs(b.centre_m[2]) < 1e-12 for b in boxes)
-    s = 0.125  # first segment: outline 4.1 s (1 - s)(1.25 - s) of the half width, two strips
-    w = 4.1 * s * (1 - s) * (1.25 - s)
-    first = boxes[0]
-    assert first.half_size_m == pytest.approx((0.001, 0.01, w * 0.02 / 2))
-    assert first.centre_m == pytest.approx((s * 0.08, -w * 0.02 / 2, 0.0))
-    assert abs(first.rotation[:, 0] @ [0, 0, 1.0]) == pytest.approx(1.0)  # thin along z
+    # second segment, s in [1/6, 2/6]: over its middle half the outline 4.1 s (1 - s)(1.25 - s)
+    # is narrowest at s = 1.25 / 6
+    lo = 1.25 / 6
+    w = 4.1 * lo * (1 - lo) * (1.25 - lo)
+    second = boxes[2]
+    assert second.half_size_m == pytest.approx((0.001, 0.08 / 12, w * 0.02 / 2))
+    assert second.centre_m == pytest.approx((0.25 * 0.08, -w * 0.02 / 2, 0.0))
+    assert abs(second.rotation[:, 0] @ [0, 0, 1.0]) == pytest.approx(1.0)  # thin along z
 
 
 def test_depth_cloud_drops_holes_and_flying_pixels():

@@ -66,8 +66,9 @@ DEFAULT_ROLLS_DEG = tuple(float(r) for r in range(-75, 91, 15))
 #: fruit's equator between them up to about 8 mm off centre.
 DEFAULT_OFFSETS_M = (0.0, -0.005, 0.005, -0.009, 0.009)
 #: Sample spacing along the approach's last stand-off and the pull, metres; before it (free
-#: space in front of the plant, seen by the camera) the approach is sampled every 2 cm.
-_STEP_M, _FAR_STEP_M = 0.005, 0.02
+#: space in front of the plant, seen by the camera) every 1 cm - less than the palm's 12 mm
+#: thickness, so no point can pass between two samples of the palm.
+_STEP_M, _FAR_STEP_M = 0.005, 0.01
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,9 @@ class ApproachPlan:
             gripper, metres (negative: a point inside).
         fruit_clearance_m: the same for points on the known neighbouring fruits.
         points: obstacle points considered.
+        alternative: the best other passing approach (margin >= 0) whose roll differs by at
+            least 30° or whose offset by at least 4 mm - a different way between the same
+            neighbours for a second attempt - or None.
         tried: ``(roll_deg, twist_sign, grasp_offset_m, margin_m)`` of every candidate, in
             grid order.
     """
@@ -91,6 +95,7 @@ class ApproachPlan:
     rigid_clearance_m: float
     fruit_clearance_m: float
     points: int
+    alternative: PickTarget | None
     tried: tuple[tuple[float, int, float, float], ...]
 
 
@@ -262,6 +267,14 @@ def plan_approach(
     top = max(t[1] for t in tried)
     ok = [t for t in tried if t[1] >= top - tie_m]
     best = min(ok, key=lambda t: (abs(t[0].grasp_offset_m), abs(t[0].roll_deg), -t[0].twist_sign))
-    return ApproachPlan(best[0], best[1], best[2], best[3], len(pts),
+    b = best[0]
+
+    def different(c: PickTarget) -> bool:
+        turn = abs((c.roll_deg - b.roll_deg + 90.0) % 180.0 - 90.0)
+        return turn >= 30.0 - 1e-9 or abs(c.grasp_offset_m - b.grasp_offset_m) >= 0.004 - 1e-9
+
+    others = [t for t in tried if t[1] >= 0.0 and different(t[0])]
+    alt = max(others, key=lambda t: t[1])[0] if others else None
+    return ApproachPlan(b, best[1], best[2], best[3], len(pts), alt,
                         tuple((t[0].roll_deg, t[0].twist_sign, t[0].grasp_offset_m, t[1])
                               for t in tried))  # fmt: skip

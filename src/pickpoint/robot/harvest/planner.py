@@ -128,6 +128,12 @@ class PickPlanner:
         stop_requested: polled between steps and motion segments; True stops the attempt with
             ``obstacle_stop`` and no further motion (the obstacle monitor plugs in here).
         on_attempt: called with each AttemptRecord as soon as the attempt ends.
+        on_transition: called with ``(target_id, attempt, from_state, to_state)`` after each
+            step (a recorder, a GUI).
+        retarget: called with ``(target, failed AttemptRecord)`` before a second attempt; it
+            returns the target to retry - the same ``target_id`` and ``point_base_m`` (seed 002
+            §3.4: "the same positioning coordinates"), possibly another wrist roll, twist sense
+            or grasp offset (e.g. the clearance planner's alternative after a collision).
         clock: seconds, for the planner's own step timing (default ``time.monotonic``).
 
     Attributes:
@@ -143,6 +149,8 @@ class PickPlanner:
         config: PickConfig | None = None,
         stop_requested: Callable[[], bool] | None = None,
         on_attempt: Callable[[AttemptRecord], None] | None = None,
+        on_transition: Callable[[int, int, State, State], None] | None = None,
+        retarget: Callable[[PickTarget, AttemptRecord], PickTarget] | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if not isinstance(arm, Arm):
@@ -153,6 +161,8 @@ class PickPlanner:
         self.config = config or PickConfig()
         self._stop = stop_requested or (lambda: False)
         self._on_attempt = on_attempt
+        self.on_transition = on_transition
+        self._retarget = retarget
         self._clock = clock
         self.transitions: list[tuple[int, int, State, State]] = []
         self.halted: str | None = None
@@ -202,17 +212,32 @@ class PickPlanner:
             if nxt not in TRANSITIONS[state]:
                 raise RuntimeError(f"planner bug: {state} -> {nxt} is not a transition")
             self.transitions.append((target.target_id, ctx.attempt, state, nxt))
+            if self.on_transition is not None:
+                self.on_transition(target.target_id, ctx.attempt, state, nxt)
             logger.info("target %d attempt %d: %s -> %s%s", target.target_id, ctx.attempt,
                         state.value, nxt.value, f" ({ctx.cause})" if ctx.cause else "")  # fmt: skip
             if nxt in (State.GIVE_UP, State.DONE) or (state, nxt) == (State.RETREAT, _S.PREGRASP):
                 records.append(self._record(ctx))
                 if nxt is State.PREGRASP:
-                    ctx = self._new_attempt(target, ctx.attempt + 1)
+                    ctx = self._new_attempt(self._retry_target(target, records[-1]),
+                                            ctx.attempt + 1)  # fmt: skip
             state = nxt
         assert len(records) <= cfg.attempts
         return records
 
     # -- helpers ------------------------------------------------------------------------------
+    def _retry_target(self, target: PickTarget, failed: AttemptRecord) -> PickTarget:
+        if self._retarget is None:
+            return target
+        new = self._retarget(target, failed)
+        if new.target_id != target.target_id or not np.allclose(new.point_base_m,
+                                                                target.point_base_m):  # fmt: skip
+            raise ConfigError(
+                f"retarget must keep target {target.target_id}'s id and coordinates (seed 002 "
+                f"§3.4), got target {new.target_id} at {new.point_base_m.tolist()}"
+            )
+        return new
+
     def _new_attempt(self, target: PickTarget, attempt: int) -> _Attempt:
         T_grasp = grasp_pose(target)
         return _Attempt(target, attempt, pre_grasp_pose(target, self.config), T_grasp)

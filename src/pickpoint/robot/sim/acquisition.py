@@ -20,7 +20,9 @@ seen from the fixed viewing pose :data:`T_BASE_CAMERA`:
    point is then the fruit's settled centre in the world.
 4. **Pick**: :class:`~pickpoint.robot.harvest.planner.PickPlanner` with
    :class:`~pickpoint.robot.sim.MujocoArm` / :class:`~pickpoint.robot.sim.MujocoGripper`, one
-   target, one or two attempts; the world then says which fruit, if any, came off.
+   target, one or two attempts at the same point (seed 002 §3.4); with ``clearance``, a second
+   attempt after a collision takes the plan's alternative roll or offset (ours). The world then
+   says which fruit, if any, came off.
 """
 
 from __future__ import annotations
@@ -131,10 +133,12 @@ def _match(world, point) -> int | None:
 
 def run_acquisition(
     frame, params, world_seed: int, config, method: str = "oracle", approach: str = "clearance",
-    perceive=None, reach_m: tuple[float, float] = (0.3, 0.9),
+    perceive=None, reach_m: tuple[float, float] = (0.3, 0.9), recorder=None,
 ) -> dict[str, Any]:  # fmt: skip
     """One acquisition (module docstring). ``perceive``: a
-    :class:`~pickpoint.robot.sim.perceive.LoopPerception` for a detector method.
+    :class:`~pickpoint.robot.sim.perceive.LoopPerception` for a detector method. ``recorder``:
+    an object with ``attach(world, planner, target)`` called before the pick (e.g.
+    :class:`~pickpoint.robot.sim.strip.StripRecorder`).
 
     Returns a dict: ``truth`` (ripe labelled fruits), ``truth_exposed_in_reach`` (of those,
     fully exposed and in reach), ``targets`` (the method's targets), ``candidates`` (in reach),
@@ -183,8 +187,17 @@ def run_acquisition(
         if method == "oracle":  # the fruit's settled centre: the truth the world holds
             chosen = replace(chosen, point_base_m=world.fruit_pose(on)[:3, 3])
     arm, gripper = MujocoArm(world, reach_m=reach_m), MujocoGripper(world)
+
     # the planner times its steps on the simulated clock, never the machine's wall clock
-    planner = PickPlanner(arm, gripper, config, clock=lambda: world.time_s)
+    def retarget(t, failed):  # after a collision: the same point, the other way in (ours)
+        alt = plan.alternative if plan is not None else None
+        if failed.cause != "collision" or alt is None:
+            return t
+        return replace(alt, point_base_m=t.point_base_m)
+
+    planner = PickPlanner(arm, gripper, config, clock=lambda: world.time_s, retarget=retarget)
+    if recorder is not None:
+        recorder.attach(world, planner, chosen)
     out["records"] = planner.pick(chosen)
     off = [i for i in range(len(world.fruits)) if not world.fruit_attached(i)]
     if off:

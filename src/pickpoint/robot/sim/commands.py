@@ -23,6 +23,7 @@ def _cmd_harvest_sim(args: argparse.Namespace) -> int:
         approach=args.approach,
         weights=args.weights,
         verbose=args.verbose,
+        strip=args.strip,
     )
     per_run = result["per_run"]
     fruits = sum(r["fruits_with_picking_action"] for r in per_run)
@@ -65,6 +66,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--weights", default=None, help="checkpoint for --method ctd (shipped)")
     p.add_argument("--verbose", action="store_true", help="one line per acquisition")
+    p.add_argument(
+        "--strip",
+        action="store_true",
+        help="also write DIR/strip.png: pictures of the first successful cycle",
+    )
     p.add_argument("--seed", type=int, default=0, help="scene and world seed (0)")
     p.add_argument("--quiet", action="store_true", help="no per-acquisition lines")
     p.set_defaults(func=_cmd_harvest_sim)

@@ -108,6 +108,7 @@ def run_harvest_sim(
     approach: str = "clearance",
     weights: str | Path | None = None,
     verbose: bool = False,
+    strip: bool = False,
 ) -> dict[str, Any]:
     """Run the closed loop (module docstring) and write ``harvest.db``, ``table.md`` and
     ``summary.json`` into ``out_dir``.
@@ -116,7 +117,9 @@ def run_harvest_sim(
     "runs", "acquisitions", "seed"``, the summed :data:`COUNTERS`, ``"per_run"`` (the counters
     per run with its ``"session"``), ``"perception_s", "wall_s"}``. ``out_dir`` must not hold a
     ``harvest.db`` already (ConfigError): a rerun would mix sessions. ``progress``: a bar on a
-    terminal; ``verbose``: one line per acquisition.
+    terminal; ``verbose``: one line per acquisition; ``strip``: also write ``strip.png``, the
+    first acquisition with a success replayed with pictures (:mod:`~pickpoint.robot.sim.strip`;
+    the replay is deterministic, so it is the same cycle).
     """
     _check(runs, acquisitions, method, seed, approach)
     from pickpoint.data.synth import SceneGenerator, SynthParams
@@ -152,6 +155,7 @@ def run_harvest_sim(
                 note=f"harvest-sim run {r + 1} of {runs}",
             )  # fmt: skip
             stats: Counter[str] = Counter({c: 0 for c in COUNTERS})
+            first_success = None
             for k in range(acquisitions):
                 frame = gen.frame(r * FRAME_STRIDE + k)
                 res = run_acquisition(frame, params, _world_seed(seed, r, k), config, method,
@@ -165,6 +169,16 @@ def run_harvest_sim(
                 for rec in res["records"]:
                     log.add_attempt(sid, rec, target_row=trows[res["chosen"]])
                 _count(stats, res, method)
+                if strip and first_success is None and any(x.success for x in res["records"]):
+                    first_success = (r, k)
+                    from pickpoint.robot.sim.strip import render_strip
+
+                    render_strip(out / "strip.png", {
+                        "seed": seed, "frame_index": r * FRAME_STRIDE + k,
+                        "world_seed": _world_seed(seed, r, k), "method": method,
+                        "approach": approach, "weights": None if weights is None else str(weights),
+                        "causes": [x.cause for x in res["records"]]})  # fmt: skip
+                    strip = False
                 bar.update()
                 if verbose:
                     write(_line(r, runs, k, acquisitions, res))

@@ -75,6 +75,7 @@ class SimFruit:
         detach_force_n: pedicel tension needed to detach, newtons; None: drawn from
             :data:`FORCE_RANGE_N`.
         friction: sliding friction coefficient of the skin.
+        rgba: colour for pictures (red: ripe), RGBA in [0, 1].
     """
 
     centre_m: tuple[float, float, float]
@@ -84,6 +85,7 @@ class SimFruit:
     detach_twist_deg: float | None = None
     detach_force_n: float | None = None
     friction: float = 1.0
+    rgba: tuple[float, float, float, float] = (0.8, 0.1, 0.08, 1.0)
 
     def __post_init__(self) -> None:
         c = np.asarray(self.centre_m, dtype=np.float64)
@@ -243,7 +245,8 @@ class HarvestWorld:
                 f'<body name="fruit{i}" pos="{_v(f.centre_m)}"><freejoint/>'
                 f'<geom name="fruit{i}" type="sphere" size="{f.radius_m:.9g}" '
                 f'contype="{_FRUIT}" conaffinity="{_FRUIT | _HAND}" '
-                f'mass="{f.mass_kg:.9g}" friction="{f.friction:.9g} 0.005 0.0001"/></body>'
+                f'mass="{f.mass_kg:.9g}" friction="{f.friction:.9g} 0.005 0.0001" '
+                f'rgba="{_v(f.rgba)}"/></body>'
             )
             eqs.append(
                 f'<connect name="pedicel{i}" body1="fruit{i}" anchor="0 0 0" '

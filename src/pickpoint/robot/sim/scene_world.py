@@ -11,9 +11,10 @@ in the robot base frame through ``T_base_camera``:
 * **stems, peduncles, rachises and petioles** (the scene's capsules) become static
   :class:`SimStem` capsules; pedicels and calyces are left out - the pedicel is the fruit's
   constraint, and a calyx sits on its own fruit;
-* **leaflets** (curved blades, :class:`~pickpoint.data.synth.scene.Leaflet`) become 4 x 2 thin
-  :class:`SimLeaf` boxes following the blade's droop and curl and its ovate outline (the
-  renderer's outline without the serration), 2 mm thick.
+* **leaflets** (curved blades, :class:`~pickpoint.data.synth.scene.Leaflet`) become 6 x 2 thin
+  :class:`SimLeaf` boxes following the blade's droop and curl, 2 mm thick, each as wide as the
+  narrowest part of the renderer's ovate outline over the middle half of its segment
+  (serration left out): the boxes lie (nearly) inside the blade the camera sees.
 
 Only what lies within ``radius_m`` of the target is built (the hand cannot reach the rest), which
 keeps each world small. :func:`depth_points_base` gives the planner the same frame's depth image
@@ -33,8 +34,11 @@ __all__ = ["SceneObjects", "scene_objects", "depth_points_base"]
 
 #: Capsule kinds built as static obstacles.
 OBSTACLE_CAPSULE_KINDS = (STEM, PEDUNCLE, RACHIS, PETIOLE)
+#: Picture colours of the fruits by ripeness (RGBA).
+_RIPENESS_RGBA = {"red": (0.8, 0.1, 0.08, 1.0), "orange": (0.95, 0.5, 0.1, 1.0),
+                  "green": (0.35, 0.65, 0.2, 1.0)}  # fmt: skip
 #: Leaflet patches: segments along the midrib x strips across, and the box half thickness (m).
-_SEG, _STRIPS, _HALF_THICK = 4, 2, 0.001
+_SEG, _STRIPS, _HALF_THICK = 6, 2, 0.001
 
 
 class SceneObjects:
@@ -68,7 +72,10 @@ def _leaflet_boxes(lf, T: np.ndarray) -> list[SimLeaf]:
     out = []
     for i in range(_SEG):
         s = (i + 0.5) / _SEG
-        w = 4.1 * s * (1 - s) * (1.25 - s)  # ovate outline, fraction of W
+        ends = np.array([(i + 0.25) / _SEG, s, (i + 0.75) / _SEG])
+        # the narrowest outline over the segment's middle half: the box stays (nearly) inside
+        # the rendered blade, so a planner clear of the seen blade is clear of the box
+        w = float(np.min(4.1 * ends * (1 - ends) * (1.25 - ends)))  # fraction of W
         if w <= 0.02:
             continue
         for j in range(_STRIPS):
@@ -105,7 +112,8 @@ def scene_objects(
     for f in frame.labels.fruits:
         centre = _to_base(T, f.center_xyz_m)
         if near(centre, f.radius_m):
-            out.fruits.append(SimFruit(tuple(centre), radius_m=float(f.radius_m)))
+            rgba = _RIPENESS_RGBA.get(f.ripeness, _RIPENESS_RGBA["green"])
+            out.fruits.append(SimFruit(tuple(centre), radius_m=float(f.radius_m), rgba=rgba))
             out.fruit_inst.append(int(f.inst))
             count(FRUIT)
     for cap in scene.capsules:
