@@ -116,3 +116,22 @@ def test_the_simulated_gripper_is_built_from_the_shared_geometry():
     w = HarvestWorld([], settle_s=0.0)
     pad = w.model.geom_size[w.pad_geom[0]]
     assert pad.tolist() == pytest.approx(list(DEFAULT_GRIPPER.pad_half_m))
+
+
+def test_a_leaf_across_the_approach_line_blocks_every_roll():
+    # a 6 x 6 cm leaf 4 cm in front of the fruit, facing the camera: no roll gets the hand past
+    ys, zs = np.meshgrid(np.linspace(-0.03, 0.03, 31), np.linspace(0.27, 0.33, 31))
+    leaf = np.column_stack([np.full(ys.size, 0.46), ys.ravel(), zs.ravel()])
+    plan = plan_approach(T0, leaf, start_back_m=0.4)
+    assert plan.margin_m < -0.002 and plan.alternative is None
+    assert all(m < 0 for *_, m in plan.tried)
+
+
+def test_the_alternative_is_another_passing_way_in():
+    plan = plan_approach(T0, SIDE)
+    alt = plan.alternative
+    assert alt is not None and alt.target_id == T0.target_id
+    turn = abs((alt.roll_deg - plan.target.roll_deg + 90.0) % 180.0 - 90.0)
+    assert turn >= 30.0 or abs(alt.grasp_offset_m - plan.target.grasp_offset_m) >= 0.004
+    margins = {(r, s, o): m for r, s, o, m in plan.tried}
+    assert margins[(alt.roll_deg, alt.twist_sign, alt.grasp_offset_m)] >= 0.0

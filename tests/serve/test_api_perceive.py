@@ -161,7 +161,8 @@ def test_overlay_cache_is_bounded(make_client, frame_files):
 def test_models_lists_packaged_weights_and_the_loaded_model(client):
     body = client.get("/v1/models").json()
     assert body["loaded"] == {"model": "fake-model", "method": "starbl", "point_names": ["cut"]}
-    assert set(body["methods"]) == {"starbl", "ctd", "tmppd", "scm"}
+    # other tests register their own methods in the same process: the shipped four are there
+    assert {"starbl", "ctd", "tmppd", "scm"} <= set(body["methods"])
     files = {w["method"]: w for w in body["weights"]}
     assert files["starbl"]["file"] == "starbl-yolo-synth.pt" and files["starbl"]["available"]
 
