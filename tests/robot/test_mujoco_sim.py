@@ -7,6 +7,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
+from pickpoint.errors import ConfigError  # noqa: E402
 from pickpoint.robot.harvest.interfaces import Arm, Gripper, PickTarget  # noqa: E402
 from pickpoint.robot.harvest.planner import PickConfig, PickPlanner  # noqa: E402
 from pickpoint.robot.sim import HarvestWorld, MujocoArm, MujocoGripper, SimFruit, SimLeaf  # noqa: E402
@@ -105,3 +106,15 @@ def test_same_seed_same_records():
     a, _ = _harvest(_world(seed=7))
     b, _ = _harvest(_world(seed=7))
     assert a == b and a[0].success
+
+
+def test_finger_guard_stops_a_motion_at_its_force():
+    world = _world()
+    arm, gripper = MujocoArm(world, finger_guard_n=3.0), MujocoGripper(world)
+    target = _target(world)
+    planner = PickPlanner(arm, gripper, PickConfig(), clock=lambda: world.time_s)
+    recs = planner.harvest([target])  # the 6 N grip is over the 3 N guard: every pull stops
+    assert [r.cause for r in recs] == ["not_detached", "not_detached"]
+    assert any("at the guard 3.0 N" in c for c in arm.contacts)
+    with pytest.raises(ConfigError, match="finger_guard_n must be a finite number > 0"):
+        MujocoArm(world, finger_guard_n=0.0)

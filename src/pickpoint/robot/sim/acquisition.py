@@ -37,7 +37,7 @@ __all__ = ["APPROACHES", "T_BASE_CAMERA", "run_acquisition", "truth_targets"]
 #: Approach strategies: ours (depth-image clearance) and the seed's straight approach.
 APPROACHES = ("clearance", "straight")
 #: Exposed candidates planned per acquisition, closest first (the rest wait for the next view).
-MAX_TRIED = 3
+MAX_TRIED = 5
 #: Radius of the world built around the chosen target, metres.
 WORLD_RADIUS_M = 0.2
 
@@ -186,7 +186,9 @@ def run_acquisition(
         out["target_fruit"] = "ripe" if objs.fruit_inst[on] in ripe_inst else "other"
         if method == "oracle":  # the fruit's settled centre: the truth the world holds
             chosen = replace(chosen, point_base_m=world.fruit_pose(on)[:3, 3])
-    arm, gripper = MujocoArm(world, reach_m=reach_m), MujocoGripper(world)
+    # the finger-force guard stops a motion at 95 % of the cap (the cap is never passed)
+    arm = MujocoArm(world, reach_m=reach_m, finger_guard_n=0.95 * config.force_cap_n)
+    gripper = MujocoGripper(world)
 
     # the planner times its steps on the simulated clock, never the machine's wall clock
     def retarget(t, failed):  # after a collision: the same point, the other way in (ours)

@@ -49,6 +49,10 @@ class MujocoArm:
         reach_m: (min, max) distance of a reachable TCP from the base origin, metres.
         rotation_speed_deg_s: wrist speed of a rotation, degrees/s.
         stall_force_n: wrist force along the approach axis that stops a motion, newtons.
+        finger_guard_n: a finger force (either pad's touch sensor) that stops a motion, newtons,
+            or None: the protective stop of a gripper with a force sensor in each finger, set
+            below the grip force cap (seed 002 §2.4: 10 N) so that a stalk yanking the fruit
+            against a pad during the pull cannot drive the reading past the cap.
         target_radius_m: a fruit whose centre is this close to the start or end TCP of a motion
             is its target (contact with it is not a collision), metres.
         push_force_n: a neighbouring fruit still on its pedicel may be pushed aside with a
@@ -67,6 +71,7 @@ class MujocoArm:
         reach_m: tuple[float, float] = (0.3, 0.9),
         rotation_speed_deg_s: float = 90.0,
         stall_force_n: float = 8.0,
+        finger_guard_n: float | None = None,
         target_radius_m: float = 0.03,
         push_force_n: float = 2.0,
     ) -> None:
@@ -74,6 +79,8 @@ class MujocoArm:
         self.reach_m = (float(reach_m[0]), float(reach_m[1]))
         self.rotation_speed_deg_s = check_positive(rotation_speed_deg_s, "rotation_speed_deg_s")
         self.stall_force_n = check_positive(stall_force_n, "stall_force_n")
+        self.finger_guard_n = (None if finger_guard_n is None
+                               else check_positive(finger_guard_n, "finger_guard_n"))  # fmt: skip
         self.target_radius_m = float(target_radius_m)
         self.push_force_n = check_positive(push_force_n, "push_force_n")
         self.moves = 0
@@ -142,6 +149,8 @@ class MujocoArm:
             if sign * float(n @ v) > 1e-6:  # the hand moves into it
                 name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, other) or f"geom {other}"
                 return f"contact with {name}"
+        if self.finger_guard_n is not None and max(w.touch()) >= self.finger_guard_n:
+            return f"finger force {max(w.touch()):.1f} N at the guard {self.finger_guard_n:.1f} N"
         if abs(float(pull @ z)) >= self.stall_force_n:
             return f"held back: {abs(float(pull @ z)):.1f} N along the approach axis"
         return ""
