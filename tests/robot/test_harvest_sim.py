@@ -142,3 +142,21 @@ def test_ctd_in_the_loop_runs_and_counts(tmp_path):
         assert sum(r.attempt == 1 for r in log.attempts(s.id)) == acted
     text = res["table_md"].read_text(encoding="utf-8")
     assert "shipped YOLOv7-tiny-CTD" in text and "missed detection" in text
+
+
+def test_a_target_without_a_diameter_is_logged_with_null(tmp_path):
+    import math
+
+    from pickpoint.robot.harvest.interfaces import PickTarget
+    from pickpoint.robot.harvest.log_schema import TargetRow
+    from pickpoint.robot.sim.harvest_sim import target_row
+
+    t = PickTarget(3, "fruit", [0.5, 0.0, 0.3], [1.0, 0.0, 0.0], score=0.7)
+    assert math.isnan(t.diameter_m)
+    row = target_row(3, t, TargetRow)
+    assert row.diameter_m is None and row.point_base_m == (0.5, 0.0, 0.3)
+    with HarvestLog(tmp_path / "x.db") as log:
+        sid = log.start_session("ctd")
+        frame = log.add_frame(sid, "f0", 0.0)
+        log.add_targets(frame, [row])
+        assert log.targets(frame)[0]["diameter_m"] is None

@@ -90,6 +90,14 @@ def _count(stats: Counter, res: dict[str, Any], method: str) -> None:
         stats["successes_within_two"] += bool(ok)
 
 
+def target_row(i: int, t, row_type):
+    """The log row of candidate ``i`` (a PickTarget): an unknown diameter (NaN, e.g. a detection
+    without depth across the fruit) is logged as NULL."""
+    d = float(t.diameter_m)
+    return row_type(i, t.kind, float(t.score), tuple(float(v) for v in t.point_base_m),
+                    None if np.isnan(d) else d)  # fmt: skip
+
+
 def _line(r: int, runs: int, k: int, n: int, res: dict[str, Any]) -> str:
     recs = res["records"]
     how = ("blocked" if res["blocked"] else "no target") if not recs else " ".join(
@@ -161,11 +169,9 @@ def run_harvest_sim(
                 res = run_acquisition(frame, params, _world_seed(seed, r, k), config, method,
                                       approach, perceive)  # fmt: skip
                 row = log.add_frame(sid, frame.frame_id, float(k), T_BASE_CAMERA)
-                trows = log.add_targets(row, [
-                    TargetRow(i, "fruit", float(t.score),
-                              tuple(float(v) for v in t.point_base_m), float(t.diameter_m))
-                    for i, t in enumerate(res["candidates"])
-                ])  # fmt: skip
+                trows = log.add_targets(
+                    row, [target_row(i, t, TargetRow) for i, t in enumerate(res["candidates"])]
+                )
                 for rec in res["records"]:
                     log.add_attempt(sid, rec, target_row=trows[res["chosen"]])
                 _count(stats, res, method)
