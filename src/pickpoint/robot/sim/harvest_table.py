@@ -24,6 +24,11 @@ def _pct(a: int, b: int) -> str:
     return "–" if not b else f"{100.0 * a / b:.1f} %"
 
 
+def _fmax(recs, success: bool) -> str:
+    vals = [r.max_force_n for r in recs if r.success == success]
+    return f"{max(vals):.2f} N" if vals else "–"
+
+
 def table_markdown(log, wall_s: float, meta: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     """(markdown, :func:`sessions_table` dict) of a finished harvest-sim log. ``meta``: the
     run's ``method, approach, runs, acquisitions, seed`` and the summed per-run counters
@@ -38,6 +43,7 @@ def table_markdown(log, wall_s: float, meta: dict[str, Any]) -> tuple[str, dict[
     for r in rows:
         unpicked.update(r["unpicked_by_cause"])
     n_acq = meta["runs"] * meta["acquisitions"]
+    recs = [a for sess in log.sessions() for a in log.attempts(sess.id)]
     lines = [
         f"# harvest-sim: seed 002 §3.4 Table 4, method {meta['method']}, approach "
         f"{meta['approach']}",
@@ -80,7 +86,10 @@ def table_markdown(log, wall_s: float, meta: dict[str, Any]) -> tuple[str, dict[
         ]
     lines += [
         f"- Picks that detached a fruit other than a labelled ripe one: {meta['grasped_other']}.",
-        f"- Max finger force: {'–' if fmax is None else f'{fmax:.2f}'} N (cap 10 N).",
+        f"- Max finger force: {'–' if fmax is None else f'{fmax:.2f}'} N (cap 10 N); on "
+        f"successful picks {_fmax(recs, True)}; attempts with a reading above the cap: "
+        f"{sum(r.max_force_n > 10.0 for r in recs)} of {len(recs)} "
+        f"({', '.join(sorted({str(r.cause) for r in recs if r.max_force_n > 10.0})) or 'none'}).",
         f"- Simulated time per picking cycle (one target, 1-2 attempts): "
         f"{(sum(cycles) / len(cycles)) if cycles else 0.0:.2f} s mean.",
         f"- Never picked, by the cause of the last attempt: "
