@@ -11,6 +11,7 @@ failed. Ctrl-C lets the frame in progress finish, prints the summary and exits 1
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import logging
 import sys
@@ -133,6 +134,7 @@ def run_detect(
     tolerance_ms: float = 20.0,
     max_frames: int | None = None,
     on_frame: Any = None,
+    prefetch: int = 4,
 ) -> tuple[list[Any], list[tuple[str, str]]]:
     """Detect over ``source``; writes JSON per frame, ``results.jsonl`` and overlays.
 
@@ -152,7 +154,10 @@ def run_detect(
     line per finished frame, flushed as it goes. ``max_frames`` stops after that many frames;
     ``on_frame(item, frame, result)``, when given, is called for each frame after its JSON and
     overlay are written and before its ``results.jsonl`` line (an exception there fails the
-    frame, and the line is not written): the hook for sinks such as a ROS 2 recording.
+    frame, and the line is not written): the hook for sinks such as a ROS 2 recording. It runs
+    in the writer thread when ``prefetch > 0``, one frame at a time, in frame order.
+    ``prefetch``: frames read and decoded ahead, and written behind, while the network runs
+    (:mod:`pickpoint.pipeline.prefetch`); 0 does everything in this thread.
 
     Ctrl-C lets the frame in progress finish (a second Ctrl-C stops at once) and raises
     :class:`DetectInterrupted`, which carries the results and failures so far.
@@ -169,6 +174,7 @@ def run_detect(
     from pickpoint.errors import ConfigError, FileFormatError, PickpointError
     from pickpoint.pipeline.overlay import draw_result
     from pickpoint.pipeline.perception import NO_RIG_MESSAGE, HarvestPerception, NoRigWarning
+    from pickpoint.pipeline.prefetch import OrderedWriter, Prefetcher
     from pickpoint.progress import progress, write
     from pickpoint.rgbd.sources import open_source
     from pickpoint.rgbd.transforms import load_hand_eye as _load_hand_eye
@@ -178,6 +184,8 @@ def run_detect(
         raise FileFormatError(f"--out {out} exists and is not a folder")
     if max_frames is not None and max_frames < 1:
         raise ConfigError(f"--max-frames must be >= 1, got {max_frames}")
+    if not (isinstance(prefetch, int) and 0 <= prefetch <= 64):
+        raise ConfigError(f"--prefetch must be an integer in [0, 64], got {prefetch!r}")
     if isinstance(source, str | Path):
         src = open_source(source, depth, color_topic, depth_topic, info_topic, base_frame,
                           camera_frame, tolerance_ms, rig=rig)  # fmt: skip
@@ -212,65 +220,79 @@ def run_detect(
     results: list[Any] = []
     failures: list[tuple[str, str]] = []
     bar = progress(total or 0, "detect", enabled=(total or 0) > 1 and not quiet)
-    interrupted = warned_no_rig = finished = False
+    interrupted = warned_no_rig = False
+
+    def fail(item: Any, exc: BaseException) -> None:  # in the writer, in frame order
+        msg = _failure_message(item, exc)
+        log.debug("frame %s failed", item.origin, exc_info=exc)
+        failures.append((item.origin, msg))
+        write(f"pickpoint detect: skipped {item.origin}: {msg}")
+        bar.update()
+
+    def finish(item: Any, frame: Any, res: Any) -> None:  # in the writer, in frame order
+        try:
+            if overlays:
+                rgb = frame.color if hasattr(frame, "color") else frame[..., :3]
+                vis = draw_result(np.ascontiguousarray(rgb), res)
+                path = out / "overlays" / f"{item.frame_id}.png"
+                if not cv2.imwrite(str(path), vis[..., ::-1]):
+                    raise FileFormatError(f"{path}: OpenCV could not write the overlay")
+            res.to_json(out / f"{item.frame_id}.json")
+            line = json.dumps(res.to_dict(), allow_nan=False)
+            if on_frame is not None:
+                on_frame(item, frame, res)
+        except Exception as exc:  # one frame never stops the folder
+            fail(item, exc)
+            return
+        jsonl.write(line + "\n")  # the frame's files are complete; then its line
+        jsonl.flush()
+        results.append(res)
+        bar.update()
+
+    def source_failed(exc: BaseException) -> None:  # the source cannot go on (damaged recording)
+        origin = str(getattr(src, "path", source))
+        msg = " ".join(str(exc).split())
+        msg = msg[len(origin) + 2 :] if msg.startswith(f"{origin}: ") else msg
+        failures.append((origin, msg))
+        write(f"pickpoint detect: skipped the rest of {origin}: {msg}")
+
+    # Reading/decoding ahead and writing behind overlap with the network (pipeline/prefetch.py);
+    # prefetch=0 runs all three in this thread, in the same order.
     items = iter(src)
+    reader = Prefetcher(items, lambda item: item.load(), prefetch, max_frames, (PickpointError,))
+    writer = OrderedWriter(prefetch)
     with jsonl, bar, _StopAfterFrame() as stop, warnings.catch_warnings():
         warnings.simplefilter("ignore", NoRigWarning)  # said once, as a CLI line
         try:
-            while True:
-                if max_frames is not None and len(results) + len(failures) >= max_frames:
-                    finished = True
-                    break
-                try:
-                    item = next(items)
-                except StopIteration:
-                    finished = True
-                    break
-                except PickpointError as exc:  # the source cannot go on (a damaged recording)
-                    finished = True
-                    origin = str(getattr(src, "path", source))
-                    msg = " ".join(str(exc).split())
-                    msg = msg[len(origin) + 2 :] if msg.startswith(f"{origin}: ") else msg
-                    failures.append((origin, msg))
-                    write(f"pickpoint detect: skipped the rest of {origin}: {msg}")
+            for kind, *payload in reader:
+                if kind == "source_error":
+                    writer.submit(functools.partial(source_failed, payload[0]))
                     break
                 if stop.requested:
                     break
+                item, frame = payload
+                if kind == "error":
+                    writer.submit(functools.partial(fail, item, frame))
+                    continue
                 try:
-                    frame = item.load()
                     if rig_obj is None and not warned_no_rig and _has_depth(frame):
                         warned_no_rig = True  # HarvestPerception's own warning is muted below
                         write(f"pickpoint detect: warning: {NO_RIG_MESSAGE}")
                     res = perceive(frame, frame_id=item.frame_id)
-                    if overlays:
-                        rgb = frame.color if hasattr(frame, "color") else frame[..., :3]
-                        vis = draw_result(np.ascontiguousarray(rgb), res)
-                        path = out / "overlays" / f"{item.frame_id}.png"
-                        if not cv2.imwrite(str(path), vis[..., ::-1]):
-                            raise FileFormatError(f"{path}: OpenCV could not write the overlay")
-                    res.to_json(out / f"{item.frame_id}.json")
-                    line = json.dumps(res.to_dict(), allow_nan=False)
-                    if on_frame is not None:
-                        on_frame(item, frame, res)
                 except Exception as exc:  # one frame never stops the folder
-                    msg = _failure_message(item, exc)
-                    log.debug("frame %s failed", item.origin, exc_info=True)
-                    failures.append((item.origin, msg))
-                    write(f"pickpoint detect: skipped {item.origin}: {msg}")
-                    bar.update()
+                    writer.submit(functools.partial(fail, item, exc))
                     continue
-                jsonl.write(line + "\n")  # the frame's files are complete; then its line
-                jsonl.flush()
-                results.append(res)
-                bar.update()
+                writer.submit(functools.partial(finish, item, frame, res))
         except KeyboardInterrupt:  # a second Ctrl-C, or no handler of ours could be installed
             interrupted = True
         finally:
+            reader.close()
+            writer.close()  # every frame handed to it is written before the summary
             close = getattr(items, "close", None)
             if close is not None:
                 close()  # a recording's stream, a camera's pipeline
         # a Ctrl-C during the last frame, which then finished, leaves a complete run
-        interrupted = interrupted or (stop.requested and not finished)
+        interrupted = interrupted or (stop.requested and not reader.exhausted)
     record_yield(out, results, write)  # yield.json, also for an interrupted run
     if interrupted:
         raise DetectInterrupted(results, failures, total)
@@ -328,7 +350,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
                           args.base_frame) as on_frame:  # fmt: skip
             results, failures = run_detect(
                 src, args.out, None, None, T, args.model, cfg, quiet=args.quiet,
-                max_frames=args.max_frames, on_frame=on_frame,
+                max_frames=args.max_frames, on_frame=on_frame, prefetch=args.prefetch,
             )  # fmt: skip
     except DetectInterrupted as exc:
         interrupted = exc
@@ -398,6 +420,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--tolerance-ms", type=float, default=20.0,
                    help="colour/depth pairing tolerance on header stamps (default 20)")  # fmt: skip
     g.add_argument("--max-frames", type=int, help="stop after this many frames")
+    p.add_argument("--prefetch", type=int, default=4, metavar="N",
+                   help="frames decoded ahead and written behind while the network runs "
+                   "(default 4; 0: one thread, strictly one frame after another)")  # fmt: skip
     g.add_argument("--write-bag", metavar="OUT.mcap", help="also write frames + results as a "
                    "ROS 2 recording (.mcap file; other paths: a rosbag2 folder); "
                    "docs/ros2-messages.md")  # fmt: skip
