@@ -325,7 +325,15 @@ def print_summary(results, failures, out: Path, stream=None, total: int | None =
           f"results in {out}", file=stream)  # fmt: skip
 
 
-def _cmd_detect(args: argparse.Namespace) -> int:
+#: the Ray engine's options with their defaults (pickpoint.scale.commands.add_engine_arguments)
+_RAY_DEFAULTS = {"ray_address": ("--ray-address", None), "workers": ("--workers", 1),
+                 "batch_size": ("--batch-size", 4), "output_format": ("--format", "parquet"),
+                 "overwrite": ("--overwrite", False)}  # fmt: skip
+
+
+def detect_config(args: argparse.Namespace) -> Any:
+    """The ``PerceptionConfig`` of the detect options: ``--config`` YAML, then ``--imgsz``,
+    ``--conf``, ``--method``, ``--method-option`` (shared by every ``--engine``)."""
     from pickpoint.pipeline.config import PerceptionConfig, parse_method_options
 
     cfg = PerceptionConfig.load(args.config) if args.config else PerceptionConfig()
@@ -336,6 +344,20 @@ def _cmd_detect(args: argparse.Namespace) -> int:
                                        **parse_method_options(args.method_option)}  # fmt: skip
     if overrides:
         cfg = PerceptionConfig.from_dict({**cfg.to_dict(), **overrides})
+    return cfg
+
+
+def _cmd_detect(args: argparse.Namespace) -> int:
+    if args.engine == "ray":  # archive-scale: a Ray Data actor pool (docs/scale.md)
+        from pickpoint.scale.commands import run_from_args
+
+        return run_from_args(args)
+    ray_only = [flag for k, (flag, v) in _RAY_DEFAULTS.items() if getattr(args, k) != v]
+    if ray_only:
+        from pickpoint.errors import ConfigError
+
+        raise ConfigError(f"{', '.join(ray_only)}: only with --engine ray (docs/scale.md)")
+    cfg = detect_config(args)
     from pickpoint.pipeline.sinks import detect_sinks
     from pickpoint.rgbd.sources import open_source
     from pickpoint.rgbd.transforms import load_hand_eye as _load_hand_eye
@@ -428,6 +450,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "docs/ros2-messages.md")  # fmt: skip
     g.add_argument("--view", metavar="OUT.rrd", help="also log frames, point cloud, boxes and "
                    "3D points for the Rerun viewer (pip install rerun-sdk)")  # fmt: skip
+    from pickpoint.scale.commands import add_engine_arguments  # argparse only, no Ray import
+
+    add_engine_arguments(p)
     add_trust_argument(p)
     p.set_defaults(func=with_trust(_cmd_detect))
 
