@@ -21,6 +21,19 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _workers(text: str) -> int:
+    """``--workers``: an integer >= 1."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1 or str(n) != text.strip().lstrip("+"):
+        raise argparse.ArgumentTypeError(
+            f"--workers {text!r}: expected an integer >= 1 (number of worker processes)"
+        )
+    return n
+
+
 def _synth(args: argparse.Namespace) -> int:
     from pickpoint.data.split import parse_ratios
     from pickpoint.data.synth import SynthParams
@@ -59,6 +72,7 @@ def _synth(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         encoding=args.encoding,
         task=args.task,
+        workers=args.workers,
     )
     d = stats.to_dict()
     if args.task == "lychee":
@@ -214,6 +228,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--coco", action="store_true", help="also write COCO keypoints JSON per split")
     p.add_argument("--labelme", action="store_true", help="also write LabelMe JSON per frame")
     p.add_argument("--contact-sheet", action="store_true", help="write contact_sheet.png")
+    p.add_argument(
+        "--workers",
+        type=_workers,
+        default=1,
+        help="worker processes that render and write frames (default 1); the files are "
+        "byte-identical to a serial run's (not for --task lychee)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument(
         "--overwrite",

@@ -35,26 +35,25 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from pickpoint.data.augment import Sample, augment_x5, augment_x7
 from pickpoint.data.contact_sheet import contact_sheet as contact_sheet
 from pickpoint.data.contact_sheet import depth_preview as depth_preview
 from pickpoint.data.contact_sheet import draw_labels as draw_labels
 from pickpoint.data.formats.common import ImageAnn
-from pickpoint.data.fruit_task import (
-    FRUIT_CLASS_NAMES,
-    draw_fruit_labels,
-    fruit_annotation,
-    fruit_targets,
-    fruit_task_entry,
+from pickpoint.data.frame_writer import (
+    FrameJob,
+    FrameResult,
+    FrameWriter,
+    check_workers,
+    write_parallel,
 )
+from pickpoint.data.fruit_task import FRUIT_CLASS_NAMES, draw_fruit_labels
 from pickpoint.data.ground_truth import _r as _r
 from pickpoint.data.ground_truth import frame_annotation as frame_annotation
 from pickpoint.data.ground_truth import ground_truth as ground_truth
@@ -68,14 +67,7 @@ from pickpoint.data.synth import CLASS_NAMES, SceneGenerator, SynthFrame, SynthP
 from pickpoint.data.synth.tomato_scene import TOMATO_PARAMS, generate_tomato_scene
 from pickpoint.data.tomato_task import FLIP_IDX as TOMATO_FLIP_IDX
 from pickpoint.data.tomato_task import KPT_NAMES as TOMATO_KPT_NAMES
-from pickpoint.data.tomato_task import (
-    LABELME_KPT_NAMES,
-    TOMATO_CLASS_NAMES,
-    draw_tomato_labels,
-    target_objects,
-    tomato_gt_entry,
-    tomato_targets,
-)
+from pickpoint.data.tomato_task import TOMATO_CLASS_NAMES, draw_tomato_labels
 from pickpoint.errors import ConfigError
 from pickpoint.files import INCOMPLETE_MARKER
 from pickpoint.progress import progress as progress_bar
@@ -133,6 +125,33 @@ class DatasetStats:
 WRITER_THREAD_PREFIX = "pickpoint-synth-writer"
 
 
+def _frame_results(n: int, workers: int, job: FrameJob) -> Iterator[FrameResult]:
+    """Per-frame results in index order: in this process (``workers == 1``; PNG encoding in a
+    background thread, which OpenCV lets run beside the next frame's rendering) or in
+    ``workers`` processes (:func:`pickpoint.data.frame_writer.write_parallel`)."""
+    if workers > 1:
+        yield from write_parallel(n, workers, job)
+        return
+    fw = FrameWriter(job)
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=WRITER_THREAD_PREFIX)
+    jobs: list[Future] = []
+
+    def submit(fn: Callable[..., Any], *args: Any) -> None:
+        jobs.append(pool.submit(fn, *args))
+
+    try:
+        for i in range(n):
+            res = fw.write(i, submit, _imwrite)
+            jobs[:] = _settle(jobs)  # bounds the queue; a failed write surfaces here
+            yield res
+        for j in jobs:
+            j.result()
+    finally:
+        # On Ctrl-C or an error: drop the queued PNG writes and wait for the one in progress,
+        # so that no background thread writes into OUT after this function has returned.
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def write_dataset(
     out: str | Path,
     n: int,
@@ -149,6 +168,7 @@ def write_dataset(
     overwrite: bool = False,
     encoding: str | None = None,
     task: str = "bunch",
+    workers: int = 1,
 ) -> DatasetStats:
     """Generate ``n`` frames into ``out`` (see the module docstring for the layout).
 
@@ -170,18 +190,27 @@ def write_dataset(
     :func:`pickpoint.files.check_complete` refuses; ``overwrite=True`` writes it again. On
     Ctrl-C the background writer is shut down and a ``KeyboardInterrupt`` saying how many
     frames were written is raised.
+
+    ``workers`` > 1 renders and writes the frames in that many processes
+    (:mod:`pickpoint.data.frame_writer`); the files are byte-identical to a serial run's, the
+    files that depend on all frames are written here, in index order, and Ctrl-C or an error in
+    a worker stops every worker before the interruption or the error is raised.
     """
     import yaml
 
     from pickpoint.data.formats import coco as coco_fmt
-    from pickpoint.data.formats import labelme as labelme_fmt
-    from pickpoint.data.formats.yolo_pose import write_data_yaml, write_labels
-    from pickpoint.rgbd import CameraRig, RGBDFrame
-    from pickpoint.rgbd.encode import FAR_MM, NEAR_MM
-    from pickpoint.rgbd.encodings import get_encoding, write_encoded_image
+    from pickpoint.data.formats.yolo_pose import write_data_yaml
+    from pickpoint.rgbd import CameraRig
+    from pickpoint.rgbd.encodings import get_encoding
 
     if task not in TASKS:
         raise ConfigError(f"synth: --task must be one of {', '.join(TASKS)}, got {task!r}")
+    workers = check_workers(workers)
+    if task == "lychee" and workers > 1:
+        raise ConfigError(
+            "synth: --workers > 1 is not available for --task lychee (its writer, "
+            "pickpoint.data.lychee_writer, runs in one process); use --workers 1"
+        )
     if task == "lychee":  # seed 003: fruit boxes + branch masks (pickpoint.data.lychee_writer)
         from pickpoint.data.lychee_writer import write_lychee_dataset
 
@@ -226,141 +255,35 @@ def write_dataset(
     for s in SPLITS:
         (out / "images" / s).mkdir(parents=True, exist_ok=True)
         (out / "labels" / s).mkdir(parents=True, exist_ok=True)
-    rig = CameraRig.from_intrinsics(gen.intrinsics)
-    rig.save(raw / "rig.yaml")
+    CameraRig.from_intrinsics(gen.intrinsics).save(raw / "rig.yaml")
+    job = FrameJob(out, seed, params, task, enc.name, augment, occluded_visibility, labelme,
+                   split_of, tuple(names), tuple(kpt_names), tuple(flip_idx),
+                   keep_frames=sheet_frames if sheet else 0)  # fmt: skip
     stats = DatasetStats()
     coco_images: dict[str, list[ImageAnn]] = {s: [] for s in SPLITS}
     sheet_list: list[SynthFrame] = []
     t0 = time.perf_counter()
     bar = progress_bar(n, "synth", enabled=progress)
-    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=WRITER_THREAD_PREFIX)
-    jobs: list[Future] = []
     try:
-        for i, fid in enumerate(ids):
-            frame = gen.frame(i)
-            split = split_of[fid]
-            if task == "fruit":
-                targets = fruit_targets(frame, params)
-                ann = fruit_annotation(frame, params)
-            elif task == "tomato":
-                tomatoes = tomato_targets(frame, params)
-                ann = ImageAnn(
-                    f"{fid}.png",
-                    frame.color.shape[1],
-                    frame.color.shape[0],
-                    [o for t in tomatoes for o in target_objects(t, occluded_visibility)],
-                )
-            else:
-                ann = frame_annotation(frame, occluded_visibility)
-            # raw ground truth
-            # PNG encoding runs in a background thread (OpenCV releases the GIL) while the next
-            # frame renders; file contents do not depend on the order, so bytes stay identical
-            jobs.append(
-                pool.submit(_imwrite, raw / f"{fid}_color.png", frame.color[..., ::-1].copy())
-            )
-            jobs.append(pool.submit(_imwrite, raw / f"{fid}_depth.png", frame.depth_mm))
-            jobs.append(
-                pool.submit(
-                    _imwrite, raw / f"{fid}_instances.png", frame.instances.astype(np.uint16)
-                )
-            )
-            gt = ground_truth(frame, split, seed, i)
-            if task == "fruit":
-                gt["task"] = "fruit"
-                gt["fruit_classes"] = list(FRUIT_CLASS_NAMES)
-                for entry, t in zip(gt["fruits"], targets, strict=True):
-                    entry["fruit_task"] = fruit_task_entry(t)
-                    stats.ripe_targets += t.labelled
-                    stats.fully_exposed_targets += t.labelled and t.fully_exposed
-            elif task == "tomato":
-                gt["task"] = "tomato"
-                gt["tomato_classes"] = list(TOMATO_CLASS_NAMES)
-                gt["tomatoes"] = [tomato_gt_entry(t, frame.instances) for t in tomatoes]
-                for t in tomatoes:
-                    if t.labelled:
-                        stats.tomatoes_pickable += t.pickable
-                        stats.tomatoes_immature += not t.pickable
-                        stats.stem_boxes += t.pickable and t.stem_box is not None
-            (raw / f"{fid}.json").write_text(
-                json.dumps(gt, separators=(",", ":")), encoding="utf-8"
-            )
-            # training images (+ augmented copies, which stay in the source's split)
-            sample = Sample(frame.color, frame.depth_mm, ann)
-            rng_aug = np.random.default_rng([seed, i, 1])
-            if augment == "x5":
-                variants = augment_x5(sample, rng_aug, None if task == "fruit" else flip_idx)
-            elif augment == "x7":
-                # seed 001's classes are ripeness stages, not the visibility of a point: no
-                # relabelling of objects whose keypoint an augmentation hid
-                variants = augment_x7(
-                    sample,
-                    rng_aug,
-                    pickable_rule=None if task == "tomato" else (0, 1),
-                    keep_occluded=occluded_visibility == 1,
-                )
-            else:
-                variants = [("orig", sample)]
-            for suffix, s in variants:
-                name = fid if suffix == "orig" else f"{fid}_{suffix}"
-                a = ImageAnn(f"images/{split}/{name}.png", s.ann.width, s.ann.height, s.ann.objects)
-                if s.depth.any():
-                    x = enc.encode(RGBDFrame(s.color, s.depth, rig, frame_id=name), NEAR_MM, FAR_MM)
-                elif enc.encode_color_only is not None:
-                    # nothing within sensor range (possible with custom params): depth-derived
-                    # channels 0 (an RGBDFrame refuses all-zero depth)
-                    x = enc.encode_color_only(s.color)
-                else:
-                    raise ConfigError(
-                        f"synth: frame {name} has no depth reading and encoding {enc.name!r} "
-                        "cannot encode a frame without depth"
-                    )
-                jobs.append(
-                    pool.submit(
-                        write_encoded_image,
-                        out / "images" / split / f"{name}.png",
-                        x,
-                        enc,
-                        NEAR_MM,
-                        FAR_MM,
-                    )
-                )
-                write_labels(out / "labels" / split / f"{name}.txt", a)
-                coco_images[split].append(a)
-                stats.images += 1
-                stats.per_split[split] += 1
-            if labelme:
-                d = out / "labelme" / split
-                d.mkdir(parents=True, exist_ok=True)
-                lm = labelme_fmt.to_labelme(
-                    ann,
-                    names,
-                    LABELME_KPT_NAMES if task == "tomato" else kpt_names,
-                    image_path=f"../../raw/{fid}_color.png",
-                )
-                (d / f"{fid}.json").write_text(json.dumps(lm, indent=1), encoding="utf-8")
-            stats.frames += 1
-            for b in frame.labels.bunches if task == "bunch" else ():
-                if b.labelled:
-                    stats.pickable += b.cls == 0
-                    stats.non_pickable += b.cls == 1
-                elif b.visible_px > 0:
-                    stats.unlabelled_bunches += 1
-            for f in frame.labels.fruits:
-                if f.visible_px > 0:
-                    stats.fruits_visible += 1
-                    stats.ripeness[f.ripeness] = stats.ripeness.get(f.ripeness, 0) + 1
-            if sheet and len(sheet_list) < sheet_frames:
-                sheet_list.append(frame)
-            bar.update()
-            jobs = _settle(jobs)
-        for j in jobs:
-            j.result()
+        # closing(): the frame source (its PNG thread or worker processes) has stopped before
+        # the interruption is reported
+        with closing(_frame_results(n, workers, job)) as results:
+            for res in results:
+                # merged in index order: the same counts, COCO order and sheet as a serial run
+                for key, v in res.counts.items():
+                    setattr(stats, key, getattr(stats, key) + v)
+                for key, v in res.per_split.items():
+                    stats.per_split[key] += v
+                for key, v in res.ripeness.items():
+                    stats.ripeness[key] = stats.ripeness.get(key, 0) + v
+                for split, a in res.coco:
+                    coco_images[split].append(a)
+                if res.frame is not None:
+                    sheet_list.append(res.frame)
+                bar.update()
     except KeyboardInterrupt:
         raise _interrupted(stats.frames, n, out) from None
     finally:
-        # On Ctrl-C or an error: drop the queued PNG writes and wait for the one in progress,
-        # so that no background thread writes into OUT after this function has returned.
-        pool.shutdown(wait=True, cancel_futures=True)
         bar.close()
     extra = {"encoding": enc.name, "task": "detect" if task == "fruit" else "pose"}
     if task == "tomato":

@@ -92,44 +92,52 @@ def make_labels(scene: Scene, out: RenderOutput, params: SynthParams) -> FrameLa
     h, w = inst.shape
     lut = scene.lookup_tables()
     n_b = len(scene.bunches)
-    # bunch label image: bunch index + 1 for pixels of the bunch's parts
+    n_inst = len(lut["kind"])
+    # one pass over the instance buffer: tight box and pixel count of every instance. A bunch's
+    # box is the union of its parts' boxes and its pixel count their sum (the same numbers as a
+    # bunch label image would give, at a third of the cost)
+    inst_boxes = _boxes_from_labels(inst, n_inst - 1)  # [j] is instance j + 1
+    inst_px = np.bincount(inst.reshape(-1), minlength=n_inst)
+    # bunch label of each instance: bunch index + 1 for the bunch's parts, else 0
     in_bunch = np.isin(lut["kind"], BUNCH_KINDS) & (lut["bunch"] >= 0)
     bunch_lut = np.where(in_bunch, lut["bunch"] + 1, 0).astype(np.int32)
-    bunch_img = np.take(bunch_lut, inst)
-    bunch_boxes = _boxes_from_labels(bunch_img, n_b)
-    # fruit label image: instance -> running fruit number + 1
+    bunch_boxes: list[tuple[float, float, float, float] | None] = [None] * n_b
+    for i in np.flatnonzero(bunch_lut[1:]).tolist():
+        box = inst_boxes[i]
+        if box is None:
+            continue
+        b = int(bunch_lut[i + 1]) - 1
+        old = bunch_boxes[b]
+        bunch_boxes[b] = box if old is None else (
+            min(old[0], box[0]), min(old[1], box[1]), max(old[2], box[2]), max(old[3], box[3])
+        )  # fmt: skip
+    bunch_px = np.bincount(bunch_lut, weights=inst_px, minlength=n_b + 1).astype(np.int64)
     fruit_insts = np.flatnonzero(lut["kind"] == FRUIT)
-    fruit_lut = np.zeros(len(lut["kind"]), dtype=np.int32)
-    fruit_lut[fruit_insts] = np.arange(1, fruit_insts.size + 1)
-    fruit_img = np.take(fruit_lut, inst)
-    fruit_boxes = _boxes_from_labels(fruit_img, fruit_insts.size)
-    fruit_px = np.bincount(fruit_img.reshape(-1), minlength=fruit_insts.size + 1)
     fruit_bunch_px = np.zeros(n_b, dtype=np.int64)
     fruit_bunch_area = np.zeros(n_b, dtype=np.float64)
     fruits: list[FruitLabel] = []
     rec_by_inst = {f.inst: f for b in scene.bunches for f in b.fruits}
-    for j, fi in enumerate(fruit_insts):
-        f = rec_by_inst[int(fi)]
+    for fi in fruit_insts.tolist():
+        f = rec_by_inst[fi]
         b = int(lut["bunch"][fi])
         # analytic unoccluded disc area (approximate for spheres off-axis)
         area = np.pi * (scene.fx * f.radius / f.center[2]) ** 2
-        px = int(fruit_px[j + 1])
+        px = int(inst_px[fi])
         fruit_bunch_px[b] += px
         fruit_bunch_area[b] += area
         fruits.append(
             FruitLabel(
-                inst=int(fi),
+                inst=fi,
                 bunch=b,
                 index=int(lut["fruit"][fi]),
                 ripeness=f.ripeness,
                 center_xyz_m=tuple(float(c) for c in f.center),
                 radius_m=float(f.radius),
-                box_xyxy=fruit_boxes[j],
+                box_xyxy=inst_boxes[fi - 1],
                 visible_px=px,
                 visible_fraction=float(min(px / area, 1.0)),
             )
         )
-    bunch_px = np.bincount(bunch_img.reshape(-1), minlength=n_b + 1)
     lo, hi = params.working_distance_m
     bunches: list[BunchLabel] = []
     for b in scene.bunches:

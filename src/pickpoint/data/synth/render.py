@@ -85,7 +85,7 @@ class _Buffers:
         np.copyto(self.tex[y0:y1, x0:x1], np.float32(1.0) if tex is None else tex, where=m)
 
 
-_CHUNK = 16384
+_CHUNK = 65536
 
 
 def _project_px(buf: _Buffers, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -222,10 +222,11 @@ def _rasterize_ragged(
         return
     r_start = np.cumsum(r_w, dtype=np.int64) - r_w
     n_pix = int(r_start[-1] + r_w[-1])
-    col = (np.arange(n_pix, dtype=np.int64) - np.repeat(r_start, r_w)).astype(np.int32)
-    px = np.repeat(xa, r_w) + col
-    py = np.repeat(r_y, r_w)
-    pid = np.repeat(ks.astype(np.int32)[r_k], r_w)
+    # pixel coordinates and primitive ids as intp: np.take converts any other index type to
+    # intp on every call, and the kernels gather a dozen per-primitive constants by ``pid``
+    px = np.arange(n_pix, dtype=np.intp) - np.repeat(r_start - xa, r_w)
+    py = np.repeat(r_y.astype(np.intp), r_w)
+    pid = np.repeat(ks[r_k], r_w)
     bz = buf.z.reshape(-1)
     # chunks of ~16k candidates keep the kernel's temporaries in the CPU cache
     for c0 in range(0, n_pix, _CHUNK):
@@ -236,7 +237,7 @@ def _rasterize_ragged(
         valid = np.flatnonzero(np.isfinite(z))
         if valid.size == 0:
             continue
-        idx = cy_[valid].astype(np.int64) * buf.w + cx_[valid]
+        idx = cy_[valid] * buf.w + cx_[valid]
         zf = z[valid]
         np.minimum.at(bz, idx, zf)
         win = zf == bz[idx]
@@ -573,6 +574,7 @@ def render(scene: Scene, params: SynthParams, rng: np.random.Generator) -> Rende
     glossy = lut["specular"] > 0.2
     alb = [np.ascontiguousarray(lut["albedo"][:, c]) for c in range(3)]
     h, w = inst.shape
+    inst_i = inst.astype(np.intp)  # one index conversion for the four full-frame gathers
     nx, ny, nz = buf.n[0], buf.n[1], buf.n[2]
     # shading with OpenCV's SIMD element-wise ops (single pass each, no NumPy temporaries)
     lam = cv2.max(
@@ -586,7 +588,7 @@ def render(scene: Scene, params: SynthParams, rng: np.random.Generator) -> Rende
     lit = cv2.multiply(shade, buf.tex)
     # Blinn-Phong on glossy materials only (view direction ~ -z)
     spec = np.zeros((h, w), np.float32)
-    gi = np.flatnonzero(np.take(glossy, inst))
+    gi = np.flatnonzero(np.take(glossy, inst_i))
     if gi.size:
         ig = inst.reshape(-1)[gi]
         gz = nz.reshape(-1)[gi]
@@ -597,9 +599,10 @@ def render(scene: Scene, params: SynthParams, rng: np.random.Generator) -> Rende
     bg_u8 = bg.view(np.uint8)
     luma = np.zeros((h, w), np.float32)
     planes = []
+    bg_planes = cv2.split(bg_col)
     for c, wl in enumerate((0.3, 0.59, 0.11)):
-        ch = cv2.add(cv2.multiply(np.take(alb[c], inst), lit), spec)
-        cv2.copyTo(np.ascontiguousarray(bg_col[..., c]), bg_u8, ch)
+        ch = cv2.add(cv2.multiply(np.take(alb[c], inst_i), lit), spec)
+        cv2.copyTo(bg_planes[c], bg_u8, ch)
         luma = cv2.scaleAdd(ch, wl, luma)
         # display gamma 2.0 (sqrt): the look of sRGB's 2.2 at a third of the cost
         ch = cv2.sqrt(cv2.min(cv2.multiply(ch, float(gain[c])), 1.0))

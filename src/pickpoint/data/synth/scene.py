@@ -432,13 +432,29 @@ class Scene:
         return lut
 
 
+# Small-array helpers: the same arithmetic as np.linalg.norm(x, axis=1) and np.clip(x, 0, 1)
+# (so the scene bytes do not change), without their per-call Python overhead (the scene graph
+# makes thousands of such calls per frame; docs/benchmarks.md, "Synthetic scenes").
+
+
+def _norm_rows(x: np.ndarray, keepdims: bool = False) -> np.ndarray:
+    """Euclidean norm of each row of ``x`` ``(N, D)`` -> ``(N,)`` (``(N, 1)`` with keepdims)."""
+    x = np.asarray(x)
+    return np.sqrt(np.add.reduce(x * x, axis=1, keepdims=keepdims))
+
+
+def _clip01(x: np.ndarray) -> np.ndarray:
+    """``np.clip(x, 0, 1)`` for a float array."""
+    return np.minimum(np.maximum(x, 0), 1)
+
+
 def polyline_points(poly: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Points at arc lengths ``s`` (clipped to the polyline) along ``poly`` ``(N, 3)``."""
-    seg = np.diff(poly, axis=0)
-    seg_len = np.linalg.norm(seg, axis=1)
+    seg = poly[1:] - poly[:-1]
+    seg_len = _norm_rows(seg)
     cum = np.concatenate([[0.0], np.cumsum(seg_len)])
-    s = np.clip(np.atleast_1d(np.asarray(s, dtype=np.float64)), 0.0, cum[-1])
-    idx = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    s = np.minimum(np.maximum(np.atleast_1d(np.asarray(s, dtype=np.float64)), 0.0), cum[-1])
+    idx = np.minimum(np.maximum(np.searchsorted(cum, s, side="right") - 1, 0), len(seg) - 1)
     t = (s - cum[idx]) / np.maximum(seg_len[idx], 1e-12)
     return poly[idx] + t[:, None] * seg[idx]
 
@@ -465,16 +481,17 @@ _BEZIER_W: dict[int, np.ndarray] = {}
 
 def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross products of (N, 3) arrays (np.cross has a large per-call overhead)."""
-    a = np.broadcast_to(a, np.broadcast_shapes(np.shape(a), np.shape(b)))
-    b = np.broadcast_to(b, a.shape)
-    return np.stack(
-        [
-            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
-        ],
-        axis=-1,
-    )
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape:
+        shape = np.broadcast_shapes(a.shape, b.shape)
+        a, b = np.broadcast_to(a, shape), np.broadcast_to(b, shape)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(a.shape)
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
 
 
 def _bezier(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, n: int) -> np.ndarray:
@@ -511,7 +528,7 @@ def add_stem(
     zs = z + rng.normal(0.0, 0.008, n)
     poly = np.stack([xs, ys, zs], axis=1)
     g = rng.uniform(0.85, 1.15)
-    mat = Material(tuple(np.clip(np.array(_STEM_ALBEDO) * g, 0, 1)), 0.04, 8.0)
+    mat = Material(tuple(_clip01(np.array(_STEM_ALBEDO) * g)), 0.04, 8.0)
     inst = scene.add_instance(STEM, mat, row=row)
     add_tube(scene, poly, radius, inst)
     return poly
@@ -519,7 +536,7 @@ def add_stem(
 
 def stem_point(poly: np.ndarray, y: float) -> np.ndarray:
     """Point of a (roughly vertical) stem polyline at height ``y``."""
-    i = int(np.clip(np.searchsorted(poly[:, 1], y) - 1, 0, len(poly) - 2))
+    i = min(max(int(np.searchsorted(poly[:, 1], y)) - 1, 0), len(poly) - 2)
     t = (y - poly[i, 1]) / max(poly[i + 1, 1] - poly[i, 1], 1e-9)
     return poly[i] + t * (poly[i + 1] - poly[i])
 
@@ -558,11 +575,9 @@ def add_truss(
     p1 = p0 + out_dir * length * 0.65 - down * length * 0.25
     p2 = p0 + out_dir * length + down * length * 0.25
     ped = _bezier(p0, p1, p2, 5)
-    stem_mat = Material(
-        tuple(np.clip(np.array(_STEM_ALBEDO) * rng.uniform(0.9, 1.25), 0, 1)), 0.05, 10.0
-    )
+    stem_mat = Material(tuple(_clip01(np.array(_STEM_ALBEDO) * rng.uniform(0.9, 1.25))), 0.05, 10.0)
     bunch = Bunch(b_index, row, stem, ped, np.zeros(3), 0.0)
-    seg_len = np.linalg.norm(np.diff(ped, axis=0), axis=1)
+    seg_len = _norm_rows(np.diff(ped, axis=0))
     bunch.pick_arclength = float(params.pick_fraction * seg_len.sum())
     bunch.pick_point = polyline_points(ped, bunch.pick_arclength)[0]
     inst = scene.add_instance(PEDUNCLE, stem_mat, row=row, bunch=b_index)
@@ -589,7 +604,7 @@ def add_truss(
     calyx_mat = Material((0.09, 0.22, 0.035), 0.02, 8.0)
     inst_c = scene.add_instance(CALYX, calyx_mat, row=row, bunch=b_index)
     bunch.instance_ids.append(inst_c)
-    total = float(np.linalg.norm(np.diff(rachis, axis=0), axis=1).sum())
+    total = float(_norm_rows(np.diff(rachis, axis=0)).sum())
     k = np.arange(n_fruits)
     s = total * (0.08 + 0.92 * (k + 0.5) / n_fruits)
     base = polyline_points(rachis, s)
@@ -599,7 +614,7 @@ def add_truss(
         + np.sin(az)[:, None] * out_dir * 0.9
         + rng.uniform(0.1, 0.6, n_fruits)[:, None] * down
     )
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    d /= _norm_rows(d, keepdims=True)
     ped_len = rng.uniform(0.008, 0.014, n_fruits)
     r = radius * rng.uniform(0.9, 1.1, n_fruits)
     tip = base + d * ped_len[:, None]
@@ -610,7 +625,7 @@ def add_truss(
     shin = rng.uniform(30, 70, n_fruits)
     ripe = np.where(score > 0.66, 2, np.where(score > 0.4, 1, 0))
     table = np.array([_FRUIT_ALBEDO[n] for n in RIPENESS])
-    albs = np.clip(table[ripe] * jitter, 0, 1).tolist()
+    albs = _clip01(table[ripe] * jitter).tolist()
     calyx = tip + d * (r * 0.25)[:, None]
     rl, shl = r.tolist(), shin.tolist()
     for i in range(n_fruits):
@@ -659,7 +674,7 @@ def add_leaflet(
 
 def _leaf_material(rng: np.random.Generator) -> Material:
     alb = np.array(_LEAF_ALBEDO) * rng.uniform(0.75, 1.3) * rng.uniform(0.9, 1.1, 3)
-    return Material(tuple(np.clip(alb, 0, 1)), float(rng.uniform(0.05, 0.15)), 12.0, texture=1)
+    return Material(tuple(_clip01(alb)), float(rng.uniform(0.05, 0.15)), 12.0, texture=1)
 
 
 def add_leaf(
@@ -680,14 +695,14 @@ def add_leaf(
     n_leaflets = int(rng.integers(params.leaflets_per_leaf[0], params.leaflets_per_leaf[1] + 1))
     face = _unit(np.array([rng.normal(0, 0.4), rng.uniform(-1.0, -0.2), rng.uniform(-1.0, -0.3)]))
     seg = np.diff(poly, axis=0)
-    total = float(np.linalg.norm(seg, axis=1).sum())
+    total = float(_norm_rows(seg).sum())
     k = np.arange(n_leaflets)
     s = np.where(
         k == n_leaflets - 1, total, total * (0.35 + 0.6 * (k // 2) / max(n_leaflets // 2, 1))
     )
     bases = polyline_points(poly, s)
     seg_i = np.minimum((s / total * (len(seg) - 0.01)).astype(int), len(seg) - 1)
-    axes = seg[seg_i] / np.linalg.norm(seg[seg_i], axis=1, keepdims=True)
+    axes = seg[seg_i] / _norm_rows(seg[seg_i], keepdims=True)
     jit = rng.normal(0, 0.15, (n_leaflets, 3))
     mix = rng.uniform(0.3, 0.9, n_leaflets)
     faces = face + rng.normal(0, 0.25, (n_leaflets, 3))
@@ -700,16 +715,16 @@ def add_leaf(
     # leaflet directions, vectorised: pairs point sideways (alternating) and forwards
     sgn = np.where(k % 2 == 0, 1.0, -1.0)[:, None]
     sideways = _cross_rows(face, axes)
-    sideways /= np.maximum(np.linalg.norm(sideways, axis=1, keepdims=True), 1e-12)
+    sideways /= np.maximum(_norm_rows(sideways, keepdims=True), 1e-12)
     d = np.where((k == n_leaflets - 1)[:, None], axes, sgn * sideways + axes * mix[:, None])
-    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    d /= np.maximum(_norm_rows(d, keepdims=True), 1e-12)
     e_u = d + jit
-    e_u /= np.maximum(np.linalg.norm(e_u, axis=1, keepdims=True), 1e-12)
+    e_u /= np.maximum(_norm_rows(e_u, keepdims=True), 1e-12)
     e_v = _cross_rows(faces, e_u)
-    nv = np.linalg.norm(e_v, axis=1, keepdims=True)
+    nv = _norm_rows(e_v, keepdims=True)
     fallback = _cross_rows(np.array([0.0, 0.0, -1.0]), e_u)
     e_v = np.where(nv > 1e-6, e_v / np.maximum(nv, 1e-12), fallback)
-    e_v /= np.maximum(np.linalg.norm(e_v, axis=1, keepdims=True), 1e-12)
+    e_v /= np.maximum(_norm_rows(e_v, keepdims=True), 1e-12)
     for i in range(n_leaflets):
         scene.leaflets.append(
             Leaflet(inst, bases[i], e_u[i], e_v[i], float(lengths[i]), float(widths[i]),
