@@ -70,7 +70,7 @@ def test_yaml_files(tmp_path):
     with pytest.raises(ConfigError, match=r"bad\.yaml: PerceptionConfig.near_mm must be a finite"):
         PerceptionConfig.load(tmp_path / "bad.yaml")
     (tmp_path / "keys.yaml").write_text("1: 2\nnear: 3\n")
-    expected = "unknown PerceptionConfig keys 'near', 1; known: box_depth_percentile, conf,"
+    expected = "unknown PerceptionConfig keys 'near', 1; known: backend, box_depth_percentile,"
     with pytest.raises(ConfigError, match=expected):
         PerceptionConfig.load(tmp_path / "keys.yaml")
     (tmp_path / "empty.yaml").write_text("")

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pickpoint.models.checkpoints import add_trust_argument, with_trust
+from pickpoint.pipeline.backends import add_backend_argument
 from pickpoint.pipeline.tally import record_yield, tally_counts
 
 if TYPE_CHECKING:  # numpy is imported by the handlers (``pickpoint --help`` stays fast)
@@ -333,11 +334,12 @@ _RAY_DEFAULTS = {"ray_address": ("--ray-address", None), "workers": ("--workers"
 
 def detect_config(args: argparse.Namespace) -> Any:
     """The ``PerceptionConfig`` of the detect options: ``--config`` YAML, then ``--imgsz``,
-    ``--conf``, ``--method``, ``--method-option`` (shared by every ``--engine``)."""
+    ``--conf``, ``--method``, ``--backend``, ``--method-option`` (shared by every ``--engine``)."""
     from pickpoint.pipeline.config import PerceptionConfig, parse_method_options
 
     cfg = PerceptionConfig.load(args.config) if args.config else PerceptionConfig()
-    given = (("imgsz", args.imgsz), ("conf", args.conf), ("method", args.method))
+    given = (("imgsz", args.imgsz), ("conf", args.conf), ("method", args.method),
+             ("backend", getattr(args, "backend", None)))  # fmt: skip
     overrides = {k: v for k, v in given if v is not None}
     if args.method_option:
         overrides["method_options"] = {**(cfg.method_options or {}),
@@ -442,6 +444,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--tolerance-ms", type=float, default=20.0,
                    help="colour/depth pairing tolerance on header stamps (default 20)")  # fmt: skip
     g.add_argument("--max-frames", type=int, help="stop after this many frames")
+    add_backend_argument(p)
     p.add_argument("--prefetch", type=int, default=4, metavar="N",
                    help="frames decoded ahead and written behind while the network runs "
                    "(default 4; 0: one thread, strictly one frame after another)")  # fmt: skip

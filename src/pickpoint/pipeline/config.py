@@ -51,6 +51,9 @@ class PerceptionConfig:
         method_options: settings of the method, a mapping checked by the method itself (e.g.
             :class:`pickpoint.pipeline.methods.ctd.CTDOptions` for ``ctd``: ``nms``,
             ``classness``, ``input_mode``...); ``None`` takes the method's defaults.
+        backend: inference backend, ``"auto"`` (ONNX Runtime when installed, else PyTorch),
+            ``"onnx"`` or ``"torch"`` (:mod:`pickpoint.pipeline.backends`; docs/backends.md;
+            the default is measured in docs/benchmarks.md).
     """
 
     near_mm: float = NEAR_MM
@@ -70,6 +73,7 @@ class PerceptionConfig:
     device: str = "cpu"
     method: str | None = None
     method_options: Mapping[str, Any] | None = None
+    backend: str = "auto"
 
     def __post_init__(self) -> None:
         self._check_types()
@@ -103,7 +107,14 @@ class PerceptionConfig:
             )
         if self.imgsz is not None and self.imgsz < 32:
             raise ConfigError(f"PerceptionConfig.imgsz must be >= 32 or null, got {self.imgsz}")
+        from pickpoint.pipeline.backends import BACKENDS
         from pickpoint.pipeline.ordering import STRATEGIES
+
+        if self.backend not in (*BACKENDS, "auto"):
+            raise ConfigError(
+                f"PerceptionConfig.backend: unknown inference backend {self.backend!r}; choose "
+                f"one of {', '.join(('auto', *BACKENDS))}"
+            )
 
         if self.ordering not in STRATEGIES:
             raise ConfigError(
@@ -156,6 +167,8 @@ class PerceptionConfig:
             integer(name)
         if not isinstance(self.ordering, str):
             raise fail("ordering", "a strategy name (text)")
+        if not isinstance(self.backend, str):
+            raise fail("backend", "a backend name (text: auto, torch or onnx)")
         if self.method is not None and not isinstance(self.method, str):
             raise fail("method", "a method name (text) or null")
         opts = self.method_options

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from pickpoint.errors import CalibrationError, ConfigError, PickpointError, ShapeError
+from pickpoint.pipeline.backends import backend_of, wrap_model
 from pickpoint.pipeline.config import PerceptionConfig
 from pickpoint.pipeline.methods import (
     FrameInputs,
@@ -116,6 +117,9 @@ class HarvestPerception:
         config: :class:`PerceptionConfig`.
         trust_checkpoint: load a checkpoint path with full trust (code in it runs); the default
             restricted loading refuses such files (docs/trust.md).
+        backend: inference backend, overriding ``config.backend``: ``"auto"``, ``"onnx"``
+            (ONNX Runtime on the checkpoint's cached export) or ``"torch"``
+            (:mod:`pickpoint.pipeline.backends`). The one used is :attr:`backend`.
 
     Example:
         >>> perceive = HarvestPerception("default", rig)  # doctest: +SKIP
@@ -131,12 +135,20 @@ class HarvestPerception:
         config: PerceptionConfig | None = None,
         trust_checkpoint: bool = False,
         method: str | type[Method] | None = None,
+        backend: str | None = None,
     ) -> None:
         self.config = config or PerceptionConfig()
         wanted = method if isinstance(method, str) else getattr(method, "name", None)
         self.model, self.model_name = _load_model(
             model, trust_checkpoint, wanted or self.config.method
         )
+        self.model = wrap_model(
+            self.model,
+            self.config.backend if backend is None else backend,
+            device=self.config.device,
+        )
+        #: the inference backend actually used, ``"torch"`` or ``"onnx"``
+        self.backend: str = backend_of(self.model)
         self.channels = model_channels(self.model)
         self.encoding: Encoding = encoding_of_model(self.model)
         if self.encoding.channels != self.channels:
