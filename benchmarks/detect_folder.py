@@ -1,5 +1,6 @@
 """``pickpoint detect`` over a folder: frames/s with the bounded prefetch/write-behind queues
-(``--prefetch 4``, the default) against one frame after another (``--prefetch 0``).
+(``--prefetch 4``, the default) against one frame after another (``--prefetch 0``), and with
+4 frames per network call on top (``--batch-size 4``).
 
 Same 24 synthetic 640x480 colour/depth PNG pairs (seed 2027) and rig, the shipped StarBL
 weights, overlays and JSON written as the CLI does; the two settings alternate for 3 passes and
@@ -47,32 +48,38 @@ def main() -> None:
     perceive = HarvestPerception("default", f.rig)  # loaded once: both settings share it
     backend = getattr(perceive, "backend", "torch")
 
-    def run(prefetch: int, k: int) -> tuple[float, list]:
-        out = tmp / f"out-{prefetch}-{k}"
+    def run(setting: tuple[int, int], k: int) -> tuple[float, list]:
+        prefetch, batch = setting
+        out = tmp / f"out-{prefetch}-{batch}-{k}"
         src = open_source(frames)
         t0 = time.perf_counter()
         results, failures = run_detect(src, out, model=perceive.model, quiet=True,
-                                       config=perceive.config, prefetch=prefetch)  # fmt: skip
+                                       config=perceive.config, prefetch=prefetch,
+                                       batch_size=batch)  # fmt: skip
         dt = time.perf_counter() - t0
         assert not failures, failures
         shutil.rmtree(out)
         return dt, results
 
-    run(4, -1)  # warm-up (model, caches)
+    settings = [(0, 1), (4, 1), (4, 4)]
+    for s in settings:
+        run(s, -1)  # warm-up (model, caches, the batch-4 input size)
     load0 = _load_average()
-    best = {0: float("inf"), 4: float("inf")}
+    best = {s: float("inf") for s in settings}
     results = {}
     for k in range(PASSES):
-        for n in (0, 4):
-            dt, results[n] = run(n, k)
-            best[n] = min(best[n], dt)
+        for s in settings:
+            dt, results[s] = run(s, k)
+            best[s] = min(best[s], dt)
     load1 = _load_average()
-    for a, b in zip(results[0], results[4], strict=True):
-        assert len(a) == len(b) and np.array_equal(a.class_id, b.class_id)
-        assert np.allclose(a.xyxy, b.xyxy, atol=1e-3)
-    fps = {n: N_FRAMES / t for n, t in best.items()}
-    ratio = fps[4] / fps[0]
-    print(f"sequential {fps[0]:.1f} frames/s, prefetch {fps[4]:.1f} frames/s, {ratio:.2f}x")
+    for s in settings[1:]:
+        for a, b in zip(results[settings[0]], results[s], strict=True):
+            assert len(a) == len(b) and np.array_equal(a.class_id, b.class_id)
+            assert np.allclose(a.xyxy, b.xyxy, atol=1e-2)
+    fps = {s: N_FRAMES / t for s, t in best.items()}
+    ratio = fps[(4, 1)] / fps[(0, 1)]
+    ratio_b = fps[(4, 4)] / fps[(0, 1)]
+    print(f"frames/s {fps}; prefetch {ratio:.2f}x, prefetch + batch 4 {ratio_b:.2f}x")
     verdict = "met" if ratio >= 1.3 else "not met"
     lines = [
         f"Machine: {machine()}. {N_FRAMES} synthetic 640x480 colour + 16-bit depth PNG pairs "
@@ -83,11 +90,14 @@ def main() -> None:
         "| `pickpoint detect` over a folder | frames/s |",
         "|---|---|",
         f"| `--prefetch 0`: read, infer, write one frame after another (reference) | "
-        f"{fps[0]:.1f} |",
+        f"{fps[(0, 1)]:.1f} |",
         f"| `--prefetch 4` (default): decode ahead and write behind in two threads | "
-        f"{fps[4]:.1f} |",
+        f"{fps[(4, 1)]:.1f} |",
+        f"| `--prefetch 4 --batch-size 4`: and 4 frames per network call | {fps[(4, 4)]:.1f} |",
         "",
-        f"Ratio: **{ratio:.2f}x** (target >= 1.3x: {verdict}); results identical.",
+        f"Prefetch: **{ratio:.2f}x** the sequential frames/s (target >= 1.3x: {verdict}); with "
+        f"batches of 4 on top: **{ratio_b:.2f}x**. Same targets and classes in every setting "
+        "(boxes within 0.01 px: a batched convolution sums in another order).",
     ]
     write_section("detect over a folder: prefetch", "\n".join(lines))
     shutil.rmtree(tmp, ignore_errors=True)

@@ -124,8 +124,8 @@ def test_detect_with_prefetch_gives_the_same_results_and_overlays_as_one_frame_a
     outs = {}
     for n in (0, 4):
         out = tmp_path / f"out{n}"
-        code = main(["detect", str(d), "--model", str(untrained_ckpt), "--out", str(out),
-                     "--imgsz", "160", "--conf", "0.001", "--prefetch", str(n), "--quiet"])  # fmt: skip
+        args = ["--imgsz", "160", "--conf", "0.001", "--prefetch", str(n), "--quiet"]
+        code = main(["detect", str(d), "--model", str(untrained_ckpt), "--out", str(out), *args])
         assert code == 1  # the broken frame
         outs[n] = out
         err = capsys.readouterr().err
@@ -157,3 +157,65 @@ def test_detect_refuses_a_bad_prefetch(tmp_path, toy_rgbd, untrained_ckpt, capsy
                  "--prefetch", "-1"])  # fmt: skip
     assert code != 0
     assert "--prefetch must be an integer in [0, 64], got -1" in capsys.readouterr().err
+
+
+# ---- batches: several frames through one network call ------------------------------------------
+def _frames(n):
+    from pickpoint.data.synth import SceneGenerator, SynthParams
+
+    gen = SceneGenerator(SynthParams(width=320, height=240), seed=11)
+    return [gen.frame(i).rgbd_frame() for i in range(n)]
+
+
+@pytest.mark.parametrize("backend", ["torch", "onnx"])
+def test_perceive_batch_gives_the_single_frame_results(backend):
+    import numpy as np
+
+    from pickpoint.pipeline import HarvestPerception
+
+    frames = _frames(3)
+    perceive = HarvestPerception("default", frames[0].rig, backend=backend)
+    assert perceive.method.batches  # seed 000 keeps the default predict
+    batch = perceive.perceive_batch(frames, ["a", "b", "c"])
+    single = [perceive(f, frame_id=i) for f, i in zip(frames, "abc", strict=True)]
+    assert [r.frame_id for r in batch] == ["a", "b", "c"]
+    assert sum(len(r) for r in single) > 0
+    for b, s in zip(batch, single, strict=True):
+        assert np.array_equal(b.class_id, s.class_id)
+        np.testing.assert_allclose(b.xyxy, s.xyxy, atol=1e-2)
+        np.testing.assert_allclose(b.xyz_base, s.xyz_base, atol=1e-4)
+        assert set(b.timings_ms) >= {"encode", "model", "post", "3d"}
+    with pytest.raises(PickpointError, match="3 frames but 2 frame ids"):
+        perceive.perceive_batch(frames, ["a", "b"])
+
+
+def test_methods_that_read_the_frame_do_not_batch():
+    from pickpoint.pipeline import PerceptionConfig
+    from pickpoint.pipeline.methods import get_method
+
+    names = {0: "fruit"}
+    assert not get_method("ctd")(PerceptionConfig(pickable_names=("fruit",)), names).batches
+
+
+def test_detect_in_batches_gives_the_frame_by_frame_results(
+    tmp_path, toy_rgbd, untrained_ckpt, capsys
+):
+    import json
+
+    d = write_pairs(tmp_path / "frames", [f"f{i}" for i in range(7)], toy_rgbd)
+    (d / "f4_depth.png").write_bytes(b"not a png")  # a load failure between two batches
+    rows = {}
+    for n in (1, 3):
+        out = tmp_path / f"b{n}"
+        args = ["--imgsz", "160", "--conf", "0.001", "--batch-size", str(n), "--quiet"]
+        code = main(["detect", str(d), "--model", str(untrained_ckpt), "--out", str(out), *args])
+        assert code == 1
+        assert "skipped" in capsys.readouterr().err
+        rows[n] = [json.loads(x) for x in (out / "results.jsonl").read_text().splitlines()]
+    assert [r["frame_id"] for r in rows[3]] == ["f0", "f1", "f2", "f3", "f5", "f6"]
+    for a, b in zip(rows[1], rows[3], strict=True):
+        assert a["frame_id"] == b["frame_id"] and len(a["targets"]) == len(b["targets"])
+        for ta, tb in zip(a["targets"], b["targets"], strict=True):
+            assert ta["class_id"] == tb["class_id"]
+            diff = [abs(p - q) for p, q in zip(ta["xyxy"], tb["xyxy"], strict=True)]
+            assert max(diff) < 1e-2

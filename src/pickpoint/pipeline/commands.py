@@ -136,6 +136,7 @@ def run_detect(
     max_frames: int | None = None,
     on_frame: Any = None,
     prefetch: int = 4,
+    batch_size: int = 1,
 ) -> tuple[list[Any], list[tuple[str, str]]]:
     """Detect over ``source``; writes JSON per frame, ``results.jsonl`` and overlays.
 
@@ -158,7 +159,9 @@ def run_detect(
     frame, and the line is not written): the hook for sinks such as a ROS 2 recording. It runs
     in the writer thread when ``prefetch > 0``, one frame at a time, in frame order.
     ``prefetch``: frames read and decoded ahead, and written behind, while the network runs
-    (:mod:`pickpoint.pipeline.prefetch`); 0 does everything in this thread.
+    (:mod:`pickpoint.pipeline.prefetch`); 0 does everything in this thread. ``batch_size``:
+    frames per network call for methods that batch (:meth:`HarvestPerception.perceive_batch`;
+    a batch with a bad frame is rerun frame by frame, so the failure is named as before).
 
     Ctrl-C lets the frame in progress finish (a second Ctrl-C stops at once) and raises
     :class:`DetectInterrupted`, which carries the results and failures so far.
@@ -187,6 +190,8 @@ def run_detect(
         raise ConfigError(f"--max-frames must be >= 1, got {max_frames}")
     if not (isinstance(prefetch, int) and 0 <= prefetch <= 64):
         raise ConfigError(f"--prefetch must be an integer in [0, 64], got {prefetch!r}")
+    if not (isinstance(batch_size, int) and 1 <= batch_size <= 256):
+        raise ConfigError(f"--batch-size must be an integer in [1, 256], got {batch_size!r}")
     if isinstance(source, str | Path):
         src = open_source(source, depth, color_topic, depth_topic, info_topic, base_frame,
                           camera_frame, tolerance_ms, rig=rig)  # fmt: skip
@@ -262,28 +267,60 @@ def run_detect(
     items = iter(src)
     reader = Prefetcher(items, lambda item: item.load(), prefetch, max_frames, (PickpointError,))
     writer = OrderedWriter(prefetch)
+    pending: list[tuple[Any, Any]] = []  # frames waiting for a full batch
+
+    def perceive_one(item: Any, frame: Any) -> None:
+        try:
+            res = perceive(frame, frame_id=item.frame_id)
+        except Exception as exc:  # one frame never stops the folder
+            writer.submit(functools.partial(fail, item, exc))
+            return
+        writer.submit(functools.partial(finish, item, frame, res))
+
+    def flush() -> None:  # the pending frames through one network call (batch_size > 1)
+        batch = pending[:]
+        pending.clear()
+        if len(batch) == 1:
+            perceive_one(*batch[0])
+            return
+        try:
+            done = perceive.perceive_batch([f for _, f in batch], [i.frame_id for i, _ in batch])
+        except Exception:  # a bad frame fails its batch: one by one, to name it
+            for item, frame in batch:
+                perceive_one(item, frame)
+            return
+        for (item, frame), res in zip(batch, done, strict=True):
+            writer.submit(functools.partial(finish, item, frame, res))
+
     with jsonl, bar, _StopAfterFrame() as stop, warnings.catch_warnings():
         warnings.simplefilter("ignore", NoRigWarning)  # said once, as a CLI line
         try:
             for kind, *payload in reader:
                 if kind == "source_error":
+                    if pending:
+                        flush()
                     writer.submit(functools.partial(source_failed, payload[0]))
                     break
                 if stop.requested:
-                    break
+                    break  # frames read but not started are dropped, as unread ones
                 item, frame = payload
                 if kind == "error":
+                    if pending:
+                        flush()  # keep the frame order of the failures
                     writer.submit(functools.partial(fail, item, frame))
                     continue
-                try:
-                    if rig_obj is None and not warned_no_rig and _has_depth(frame):
-                        warned_no_rig = True  # HarvestPerception's own warning is muted below
-                        write(f"pickpoint detect: warning: {NO_RIG_MESSAGE}")
-                    res = perceive(frame, frame_id=item.frame_id)
-                except Exception as exc:  # one frame never stops the folder
-                    writer.submit(functools.partial(fail, item, exc))
+                if rig_obj is None and not warned_no_rig and _has_depth(frame):
+                    warned_no_rig = True  # HarvestPerception's own warning is muted below
+                    write(f"pickpoint detect: warning: {NO_RIG_MESSAGE}")
+                if batch_size == 1:
+                    perceive_one(item, frame)
                     continue
-                writer.submit(functools.partial(finish, item, frame, res))
+                pending.append((item, frame))
+                if len(pending) >= batch_size:
+                    flush()
+            else:
+                if pending:
+                    flush()
         except KeyboardInterrupt:  # a second Ctrl-C, or no handler of ours could be installed
             interrupted = True
         finally:
@@ -328,7 +365,7 @@ def print_summary(results, failures, out: Path, stream=None, total: int | None =
 
 #: the Ray engine's options with their defaults (pickpoint.scale.commands.add_engine_arguments)
 _RAY_DEFAULTS = {"ray_address": ("--ray-address", None), "workers": ("--workers", 1),
-                 "batch_size": ("--batch-size", 4), "output_format": ("--format", "parquet"),
+                 "output_format": ("--format", "parquet"),
                  "overwrite": ("--overwrite", False)}  # fmt: skip
 
 
@@ -375,6 +412,7 @@ def _cmd_detect(args: argparse.Namespace) -> int:
             results, failures = run_detect(
                 src, args.out, None, None, T, args.model, cfg, quiet=args.quiet,
                 max_frames=args.max_frames, on_frame=on_frame, prefetch=args.prefetch,
+                batch_size=args.batch_size or 1,
             )  # fmt: skip
     except DetectInterrupted as exc:
         interrupted = exc

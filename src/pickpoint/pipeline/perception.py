@@ -251,6 +251,36 @@ class HarvestPerception:
         }
         return result
 
+    def perceive_batch(
+        self, frames: list[RGBDFrame | np.ndarray], frame_ids: list[str | None] | None = None
+    ) -> list[HarvestResult]:
+        """Several frames, with one network call where the method allows it.
+
+        The same results as ``[self(f) for f in frames]`` (up to the float noise of a batched
+        convolution); methods that read the frame or run the network their own way (seed 001,
+        002, 003: :attr:`Method.batches` is False) run frame by frame. ``timings_ms`` of each
+        result carries an equal share of the batch's ``encode`` and ``model`` time.
+        Measured in docs/benchmarks.md ("detect over a folder").
+        """
+        ids = list(frame_ids) if frame_ids is not None else [None] * len(frames)
+        if len(ids) != len(frames):
+            raise ShapeError(f"perceive_batch: {len(frames)} frames but {len(ids)} frame ids")
+        if len(frames) <= 1 or not self.method.batches:
+            return [self(f, frame_id=i) for f, i in zip(frames, ids, strict=True)]
+        t0 = time.perf_counter()
+        prepared = [self.prepare(f) for f in frames]
+        t1 = time.perf_counter()
+        preds = self.method.predict_batch(self.model, [p[0] for p in prepared], self.imgsz)
+        t2 = time.perf_counter()
+        share = {"encode": (t1 - t0) * 1e3 / len(frames), "model": (t2 - t1) * 1e3 / len(frames)}
+        out = []
+        for frame, fid, (x, depth, rig), pred in zip(frames, ids, prepared, preds, strict=True):
+            fid = fid if fid is not None else getattr(frame, "frame_id", "")
+            result = self.postprocess(pred, depth, rig, x.shape[1], x.shape[0], fid)
+            result.timings_ms = {**share, **result.timings_ms}
+            out.append(result)
+        return out
+
     def postprocess(
         self,
         pred: Any,

@@ -27,7 +27,8 @@ def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
 
     ``--engine`` (default ``local``: the frame-by-frame path), ``--ray-address`` (default: a
     local Ray started in-process), ``--workers`` (actors, one model each; default 1),
-    ``--batch-size`` (frames per actor call; default 4), ``--format`` (``parquet``, default, or
+    ``--batch-size`` (frames per actor call, default 4; the local engine reads it too: frames
+    per network call, default 1), ``--format`` (``parquet``, default, or
     ``jsonl``), and ``--overwrite`` unless the parser has it already. All but ``--engine``
     apply to ``--engine ray`` only.
     """
@@ -42,8 +43,9 @@ def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
                    "default: a local Ray started for the run")  # fmt: skip
     g.add_argument("--workers", type=int, default=1,
                    help="Ray actors, one model each (default 1)")  # fmt: skip
-    g.add_argument("--batch-size", type=int, default=4,
-                   help="frames per actor call (default 4)")  # fmt: skip
+    g.add_argument("--batch-size", type=int, default=None,
+                   help="frames per network call: local engine, for methods that batch "
+                   "(seed 000; default 1); ray, frames per actor call (default 4)")  # fmt: skip
     g.add_argument("--format", dest="output_format", choices=tuple(FORMATS), default="parquet",
                    help="result rows: frames.parquet (default) or frames.jsonl")  # fmt: skip
     if "--overwrite" not in parser._option_string_actions:
@@ -88,7 +90,7 @@ def run_from_args(args: argparse.Namespace, stream: Any = None) -> int:
     weights = getattr(args, "weights", None) or getattr(args, "model", None) or "default"
     summary = detect_ray(
         sources, args.out, weights=weights, config=build_config(args), rig=args.rig,
-        hand_eye=args.hand_eye, workers=args.workers, batch_size=args.batch_size,
+        hand_eye=args.hand_eye, workers=args.workers, batch_size=args.batch_size or 4,
         ray_address=args.ray_address, output_format=args.output_format,
         trust_checkpoint=bool(getattr(args, "trust_checkpoint", False)),
         overwrite=bool(getattr(args, "overwrite", False)),

@@ -228,6 +228,22 @@ class Method(ABC):
             x, imgsz=imgsz, conf=cfg.conf, iou=cfg.iou, device=cfg.device, verbose=False
         )[0]
 
+    @property
+    def batches(self) -> bool:
+        """Whether :meth:`predict_batch` runs several frames in one network call: methods that
+        keep the default :meth:`predict` and need nothing of the frame but the network input
+        (seed 000); the others run frame by frame."""
+        return type(self).predict is Method.predict and not self.needs_frame
+
+    def predict_batch(self, model: Any, xs: list[np.ndarray], imgsz: int) -> list[Any]:
+        """:meth:`predict` for several encoded inputs, as one batch (Ultralytics letterboxes
+        them to one size); one ``Results`` per input. Only called when :attr:`batches`."""
+        cfg = self.config
+        res = model.predict(
+            xs, imgsz=imgsz, conf=cfg.conf, iou=cfg.iou, device=cfg.device, verbose=False
+        )
+        return list(res)
+
     def final_counts(self, kept: MethodOutput) -> dict[str, int]:
         """The frame's counts for the result, given the targets the shared 3D stage kept (after
         the working-distance filter and duplicate removal); default: the method's own counts.
