@@ -7,13 +7,24 @@ Training: images/s of the fastest of epochs 2-3 (epoch 1 warms caches) on the sa
 4-channel set (32 images at 320 px, batch 8, no workers), each model trained twice in interleaved
 order (A B C A B C) and the better run kept, for each model and for stock Ultralytics
 ``yolov8n-pose`` built from its own YAML (4-channel stem and the data's classes/keypoints).
+Training is timed twice per epoch: wall clock and the process's CPU time (``time.process_time``;
+with ``workers=0`` the data loading runs in this process too). On a shared machine other jobs
+inflate wall time but hardly the CPU time, so the CPU-time ratio is the steadier of the two.
 Targets: ONNX Runtime >= 1.5x faster than eager for ``starbl-yolo``; ``starbl-yolo`` training
 throughput >= 0.8x the ``yolov8n-pose`` baseline's.
+
+``python -m benchmarks models`` runs both parts; ``PICKPOINT_BENCH_MODELS=train`` (or
+``python -m benchmarks.models --train-only``) runs only the training part and keeps the latency
+table already in docs/benchmarks.md. Why ``starbl-yolo`` used to train slower, and what changed:
+docs/models.md, "Training speed".
 """
 
 from __future__ import annotations
 
 import copy
+import os
+import re
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -22,11 +33,13 @@ import cv2
 import numpy as np
 import yaml
 
-from benchmarks._report import machine, timeit, write_section
+from benchmarks._report import DOC, machine, timeit, write_section
 
 LATENCY_MODELS = ["starbl-yolo", "yolov8n-pose-rgbd", "yolo-tmppd", "yolov7-tiny-ctd", "yolo-scm"]
 TRAIN_MODELS = ["starbl-yolo", "yolov8n-pose-rgbd"]
 IMGSZ = 640
+#: Interleaved training rounds (A B C A B C A B C); the best run of each model is kept.
+TRAIN_ROUNDS = 3
 
 
 def _dataset(root: Path, n: int = 32, size: int = 320, seed: int = 0) -> Path:
@@ -90,20 +103,24 @@ def _latency(name: str, tmp: Path) -> tuple[float, float]:
     return eager, onnx
 
 
-def _train_ips(model, data: Path, project: Path, name: str) -> float:
+def _train_ips(model, data: Path, project: Path, name: str) -> tuple[float, float]:
+    """(images per wall second, images per CPU second) of the fastest epoch after the first."""
     times: dict[int, float] = {}
+    cpu: dict[int, float] = {}
 
     def start(trainer):
         times[trainer.epoch] = time.perf_counter()
+        cpu[trainer.epoch] = time.process_time()
 
     def end(trainer):
         times[trainer.epoch] = time.perf_counter() - times[trainer.epoch]
+        cpu[trainer.epoch] = time.process_time() - cpu[trainer.epoch]
 
     model.add_callback("on_train_epoch_start", start)
     model.add_callback("on_train_epoch_end", end)
     kw = dict(
         data=str(data),
-        epochs=2,
+        epochs=3,
         imgsz=320,
         batch=8,
         workers=0,
@@ -122,46 +139,74 @@ def _train_ips(model, data: Path, project: Path, name: str) -> float:
         kw["recipe"] = False  # same Ultralytics defaults for every model
     model.train(**kw)
     n = len(model.trainer.train_loader.dataset)
-    return n / min(t for epoch, t in times.items() if epoch > min(times))
+    later = [epoch for epoch in times if epoch > min(times)]
+    return n / min(times[e] for e in later), n / min(cpu[e] for e in later)
 
 
-def main() -> None:
+def _previous_latency_rows() -> list[str]:
+    """The latency table rows of the current docs/benchmarks.md "Models" section (train-only)."""
+    text = DOC.read_text() if DOC.exists() else ""
+    m = re.search(r"^## Models\n(.*?)(?=^## |\Z)", text, re.S | re.M)
+    rows = re.findall(r"^\| `[^`]+` \| [\d.]+ \| [\d.]+ \| [\d.]+x \|$", m.group(1) if m else "",
+                      re.M)  # fmt: skip
+    return rows or ["| (latency not measured in this run) | – | – | – |"]
+
+
+def main(parts: tuple[str, ...] | None = None) -> None:
+    """Run the latency and/or training parts (default: both, or ``PICKPOINT_BENCH_MODELS``)."""
     from ultralytics import YOLO
 
     from pickpoint.models import create
 
+    if parts is None:
+        parts = tuple(os.environ.get("PICKPOINT_BENCH_MODELS", "latency,train").split(","))
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         lat_rows = []
-        for name in LATENCY_MODELS:
-            eager, onnx = _latency(name, tmp)
-            lat_rows.append(
-                f"| `{name}` | {eager * 1e3:.1f} | {onnx * 1e3:.1f} | {eager / onnx:.2f}x |"
-            )
-            print(lat_rows[-1], flush=True)
+        if "latency" in parts:
+            for name in LATENCY_MODELS:
+                eager, onnx = _latency(name, tmp)
+                lat_rows.append(
+                    f"| `{name}` | {eager * 1e3:.1f} | {onnx * 1e3:.1f} | {eager / onnx:.2f}x |"
+                )
+                print(lat_rows[-1], flush=True)
+        else:
+            lat_rows = _previous_latency_rows()
         data = _dataset(tmp / "data")
         ips: dict[str, float] = {}
-        for _ in range(2):  # interleaved A B C A B C, best run kept
+        cps: dict[str, float] = {}
+        for _ in range(TRAIN_ROUNDS):  # interleaved A B C A B C ..., best run kept
             for name in ["yolov8n-pose", *TRAIN_MODELS]:
                 model = YOLO("yolov8n-pose.yaml") if name == "yolov8n-pose" else create(name)
-                ips[name] = max(ips.get(name, 0.0), _train_ips(model, data, tmp / "runs", name))
-                print(name, f"{ips[name]:.2f} img/s", flush=True)
-        base = ips["yolov8n-pose"]
-        train_rows = [f"| `yolov8n-pose` (stock Ultralytics) | {base:.1f} | 1.00x |"]
-        train_rows += [f"| `{n}` | {ips[n]:.1f} | {ips[n] / base:.2f}x |" for n in TRAIN_MODELS]
+                wall, cpu = _train_ips(model, data, tmp / "runs", name)
+                ips[name] = max(ips.get(name, 0.0), wall)
+                cps[name] = max(cps.get(name, 0.0), cpu)
+                print(name, f"{wall:.2f} img/s, {cpu:.2f} img/CPU-s", flush=True)
+        base, cbase = ips["yolov8n-pose"], cps["yolov8n-pose"]
+        train_rows = [
+            f"| `yolov8n-pose` (stock Ultralytics) | {base:.1f} | 1.00x | {cbase:.1f} | 1.00x |"
+        ]
+        train_rows += [
+            f"| `{n}` | {ips[n]:.1f} | {ips[n] / base:.2f}x | {cps[n]:.1f} | "
+            f"{cps[n] / cbase:.2f}x |"
+            for n in TRAIN_MODELS
+        ]
+    latency_note = "" if "latency" in parts else " (kept from the previous full run)"
     body = (
         f"Machine: {machine()}. `python -m benchmarks models` (`benchmarks/models.py`).\n\n"
         f"CPU latency, batch 1 at {IMGSZ}x{IMGSZ}, fused model, best of 7 (target: ONNX Runtime "
-        ">= 1.5x faster than eager for `starbl-yolo`):\n\n"
+        ">= 1.5x faster than eager for `starbl-yolo`)"
+        f"{latency_note}:\n\n"
         "| model | PyTorch eager (ms) | ONNX Runtime (ms) | speed-up |\n|---|---|---|---|\n"
         + "\n".join(lat_rows)
-        + "\n\nTraining throughput, fastest of epochs 2-3, best of two interleaved runs, 32 "
-        "synthetic RGB-D images at 320 px, batch 8, CPU (target: `starbl-yolo` >= 0.8x "
-        "`yolov8n-pose`):\n\n"
-        "| model | train images/s | vs yolov8n-pose |\n|---|---|---|\n" + "\n".join(train_rows)
+        + f"\n\nTraining throughput, fastest of epochs 2-3, best of {TRAIN_ROUNDS} interleaved "
+        "runs, 32 synthetic RGB-D images at 320 px, batch 8, CPU; images per wall second and per "
+        "CPU second of this process (target: `starbl-yolo` >= 0.8x `yolov8n-pose`):\n\n"
+        "| model | train images/s | vs yolov8n-pose | train images/CPU-s | vs yolov8n-pose |\n"
+        "|---|---|---|---|---|\n" + "\n".join(train_rows)
     )
     write_section("Models", body)
 
 
 if __name__ == "__main__":
-    main()
+    main(("train",) if "--train-only" in sys.argv[1:] else None)

@@ -19,18 +19,32 @@ from torch import nn
 from ultralytics.nn.modules.conv import Conv
 
 from pickpoint.errors import ConfigError
+from pickpoint.models.modules.depthwise import depthwise_conv2d
 
 __all__ = ["C2fStar", "ConvBN", "StarBlock"]
 
 
 class ConvBN(nn.Sequential):
-    """Conv2d (with bias, as in StarNet) optionally followed by BatchNorm2d."""
+    """Conv2d (with bias, as in StarNet) optionally followed by BatchNorm2d.
+
+    A depth-wise conv (StarBlock's 7x7) runs through
+    :func:`pickpoint.models.modules.depthwise.depthwise_conv2d`: the same convolution forward, a
+    faster but identical backward when training on the CPU. The layers (``0``: conv, ``1``: BN)
+    and the state dict are those of the plain ``nn.Sequential``, so every checkpoint loads as is.
+    """
 
     def __init__(self, c1: int, c2: int, k: int = 1, g: int = 1, with_bn: bool = True) -> None:
         layers: list[nn.Module] = [nn.Conv2d(c1, c2, k, 1, k // 2, groups=g)]
         if with_bn:
             layers.append(nn.BatchNorm2d(c2))
         super().__init__(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        conv, *rest = self
+        x = depthwise_conv2d(conv, x) if conv.groups > 1 else conv(x)
+        for layer in rest:
+            x = layer(x)
+        return x
 
 
 class StarBlock(nn.Module):
