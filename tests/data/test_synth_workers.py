@@ -3,11 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import os
-import signal
-import subprocess
-import sys
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -124,29 +119,3 @@ def test_an_error_in_a_real_worker_is_raised_with_its_message(tmp_path: Path) ->
                       (0,))  # fmt: skip
     with pytest.raises(FileFormatError, match=r"_color\.png: OpenCV could not write the image"):
         list(fw.write_parallel(4, 2, job))
-
-
-@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
-def test_a_real_sigint_with_workers_leaves_no_traceback(tmp_path: Path) -> None:
-    out = tmp_path / "ds"
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    env.pop("PICKPOINT_DEBUG", None)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "pickpoint.cli", "synth", "--out", str(out), "--n", "5000",
-         "--size", "64x48", "--quiet", "--workers", "2"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )  # fmt: skip
-    try:
-        deadline = time.monotonic() + 120
-        while not list((out / "raw").glob("*.json")) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 130, stderr
-    assert "Traceback" not in stderr and stderr.count("\n") == 1, stderr
-    assert stderr.startswith("pickpoint synth: interrupted: stopped after ")
-    assert (out / INCOMPLETE_MARKER).is_file() and not (out / "data.yaml").exists()

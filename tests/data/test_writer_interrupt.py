@@ -121,21 +121,23 @@ def test_a_complete_run_has_no_marker(tmp_path, small_params):
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
-def test_a_real_sigint_leaves_no_traceback(tmp_path):
-    """The whole path in a real process: SIGINT while frames are being written."""
+@pytest.mark.parametrize("workers", [[], ["--workers", "2"]], ids=["serial", "workers"])
+def test_a_real_sigint_leaves_no_traceback(tmp_path, workers):
+    """The whole path in a real process: SIGINT while frames are being written, by this
+    process or by spawned workers (``--workers 2``)."""
     out = tmp_path / "ds"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     env.pop("PICKPOINT_DEBUG", None)
     proc = subprocess.Popen(
         [sys.executable, "-m", "pickpoint.cli", "synth", "--out", str(out), "--n", "5000",
-         "--size", "64x48", "--quiet"],
+         "--size", "64x48", "--quiet", *workers],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
         # the child must not inherit an ignored SIGINT (a background job's): Python then
         # installs its own handler at start-up, as in a terminal
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 120  # spawned workers import the package first
         while not list((out / "raw").glob("*.json")) and time.monotonic() < deadline:
             time.sleep(0.05)
         proc.send_signal(signal.SIGINT)
@@ -144,6 +146,6 @@ def test_a_real_sigint_leaves_no_traceback(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130, stderr
-    assert "Traceback" not in stderr and stderr.count("\n") == 1
-    assert stderr.startswith("pickpoint synth: interrupted")
+    assert "Traceback" not in stderr and stderr.count("\n") == 1, stderr
+    assert stderr.startswith("pickpoint synth: interrupted: stopped after ")
     assert (out / INCOMPLETE_MARKER).is_file() and not (out / "data.yaml").exists()

@@ -5,10 +5,10 @@ pipeline)."""
 
 from __future__ import annotations
 
-import ast
 from pathlib import Path
 
 import pickpoint.robot
+from tests._imports import pickpoint_imports
 
 #: rgbd and the package-root helpers (DESIGN.md: shared helpers live at the package root)
 ALLOWED = {
@@ -30,23 +30,13 @@ CLOSED_LOOP = {
 }
 
 
-def _pickpoint_imports(path: Path) -> set[str]:
-    names = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom) and node.module:
-            names.add(node.module)
-        elif isinstance(node, ast.Import):
-            names.update(a.name for a in node.names)
-    return {n for n in names if n.split(".")[0] == "pickpoint"}
-
-
 def test_calibration_obstacles_and_harvest_import_no_models_pipeline_or_data():
     root = Path(pickpoint.robot.__file__).parent
     files = [p for room in ("calibration", "obstacles", "harvest", "sim")
              for p in sorted((root / room).glob("*.py"))]  # fmt: skip
     assert len(files) > 25
     for path in files:
-        for name in _pickpoint_imports(path):
+        for name in pickpoint_imports(path):
             room = ".".join(name.split(".")[:2])
             allowed = ALLOWED | CLOSED_LOOP.get(path.name, set())
             assert room in allowed, f"{path.name} imports {name}"

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import ast
 from pathlib import Path
 
 import pytest
@@ -12,20 +11,11 @@ import pickpoint
 from pickpoint.cli import main
 from pickpoint.errors import ConfigError
 from pickpoint.scale import run_from_args
+from tests._imports import pickpoint_imports
 
 #: the pipeline's public API, rgbd and the package-root helpers
 ALLOWED = {"pickpoint.pipeline", "pickpoint.rgbd", "pickpoint.errors", "pickpoint.files",
            "pickpoint.progress", "pickpoint.scale"}  # fmt: skip
-
-
-def _pickpoint_imports(path: Path) -> set[str]:
-    names = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom) and node.module:
-            names.add(node.module)
-        elif isinstance(node, ast.Import):
-            names.update(a.name for a in node.names)
-    return {n for n in names if n.split(".")[0] == "pickpoint"}
 
 
 def test_scale_imports_pipeline_and_rgbd_only_and_only_the_cli_imports_it():
@@ -33,13 +23,13 @@ def test_scale_imports_pipeline_and_rgbd_only_and_only_the_cli_imports_it():
     files = sorted((root / "scale").glob("*.py"))
     assert len(files) >= 5
     for path in files:
-        for name in _pickpoint_imports(path):
+        for name in pickpoint_imports(path):
             assert ".".join(name.split(".")[:2]) in ALLOWED, f"{path.name} imports {name}"
             assert not name.startswith("pickpoint.pipeline._"), f"{path.name} imports {name}"
     for path in root.rglob("*.py"):
         if "scale" in path.relative_to(root).parts[:1]:
             continue
-        importers = [n for n in _pickpoint_imports(path) if n.startswith("pickpoint.scale")]
+        importers = [n for n in pickpoint_imports(path) if n.startswith("pickpoint.scale")]
         allowed = path.name == "cli.py" or path.relative_to(root).as_posix() == (
             "pipeline/commands.py"
         )  # where the integrator wires --engine ray
