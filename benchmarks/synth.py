@@ -108,8 +108,9 @@ def main() -> None:
         "`python -m benchmarks synth`). CPU time per frame (process time, one core) of the "
         f"default `SynthParams` at 640x480: for each of {N_FRAMES} frames the minimum over 5 "
         "passes, then the mean. Load average during the run: "
-        f"{load0:.1f} -> {load1:.1f} (other jobs shared the 2 cores; the mean of the first "
-        f"pass alone was {r['frame_first']:.1f} ms / frame).",
+        f"{load0:.1f} -> {load1:.1f}"
+        f"{' (other jobs shared the 2 cores)' if max(load0, load1) > 1.5 else ''}; the mean of "
+        f"the first pass alone was {r['frame_first']:.1f} ms / frame (cold caches).",
         "",
         "| stage | ms / frame | before (docs, same method, load 2.4) |",
         "|---|---|---|",
