@@ -54,12 +54,6 @@ def print_summary(results, failures, out: Path, stream=None, total: int | None =
           f"results in {out}", file=stream)  # fmt: skip
 
 
-#: the Ray engine's options with their defaults (pickpoint.scale.commands.add_engine_arguments)
-_RAY_DEFAULTS = {"ray_address": ("--ray-address", None), "workers": ("--workers", 1),
-                 "output_format": ("--format", "parquet"),
-                 "overwrite": ("--overwrite", False)}  # fmt: skip
-
-
 def detect_config(args: argparse.Namespace) -> Any:
     """The ``PerceptionConfig`` of the detect options: ``--config`` YAML, then ``--imgsz``,
     ``--conf``, ``--method``, ``--backend``, ``--method-option`` (shared by every ``--engine``)."""
@@ -78,11 +72,11 @@ def detect_config(args: argparse.Namespace) -> Any:
 
 
 def _cmd_detect(args: argparse.Namespace) -> int:
-    if args.engine == "ray":  # archive-scale: a Ray Data actor pool (docs/scale.md)
-        from pickpoint.scale.commands import run_from_args
+    from pickpoint.scale.commands import ray_options_given, run_from_args  # argparse only
 
+    if args.engine == "ray":  # archive-scale: a Ray Data actor pool (docs/scale.md)
         return run_from_args(args)
-    ray_only = [flag for k, (flag, v) in _RAY_DEFAULTS.items() if getattr(args, k) != v]
+    ray_only = ray_options_given(args)
     if ray_only:
         from pickpoint.errors import ConfigError
 

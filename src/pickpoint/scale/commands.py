@@ -14,9 +14,14 @@ from typing import Any
 
 from pickpoint.errors import ConfigError
 
-__all__ = ["ENGINES", "add_engine_arguments", "build_config", "run_from_args"]
+__all__ = ["ENGINES", "add_engine_arguments", "ray_options_given", "run_from_args"]
 
 ENGINES = ("local", "ray")
+#: the options only --engine ray reads: dest -> (flag, default); the parser takes its defaults
+#: from here and :func:`ray_options_given` compares against them
+RAY_ONLY = {"ray_address": ("--ray-address", None), "workers": ("--workers", 1),
+            "output_format": ("--format", "parquet"),
+            "overwrite": ("--overwrite", False)}  # fmt: skip
 #: detect options of recordings and cameras, which only the local engine reads
 _LOCAL_ONLY = ("color_topic", "depth_topic", "info_topic", "base_frame", "camera_frame",
                "write_bag", "view")  # fmt: skip
@@ -41,23 +46,24 @@ def add_engine_arguments(parser: argparse.ArgumentParser) -> None:
                    "frames.parquet/.jsonl")  # fmt: skip
     g.add_argument("--ray-address", help="Ray cluster to run on ('auto', 'ray://HEAD:10001'); "
                    "default: a local Ray started for the run")  # fmt: skip
-    g.add_argument("--workers", type=int, default=1,
+    g.add_argument("--workers", type=int, default=RAY_ONLY["workers"][1],
                    help="Ray actors, one model each (default 1)")  # fmt: skip
     g.add_argument("--batch-size", type=int, default=None,
                    help="frames per network call: local engine, for methods that batch "
                    "(seed 000; default 1); ray, frames per actor call (default 4)")  # fmt: skip
-    g.add_argument("--format", dest="output_format", choices=tuple(FORMATS), default="parquet",
+    g.add_argument("--format", dest="output_format", choices=tuple(FORMATS),
+                   default=RAY_ONLY["output_format"][1],
                    help="result rows: frames.parquet (default) or frames.jsonl")  # fmt: skip
     if "--overwrite" not in parser._option_string_actions:
         g.add_argument("--overwrite", action="store_true",
                        help="--engine ray: replace an earlier run's results in --out")  # fmt: skip
 
 
-def build_config(args: argparse.Namespace) -> Any:
-    """The ``PerceptionConfig`` of the detect options, built as the local engine builds it."""
-    from pickpoint.pipeline.commands import detect_config
-
-    return detect_config(args)
+def ray_options_given(args: argparse.Namespace) -> list[str]:
+    """The flags of :data:`RAY_ONLY` set away from their defaults (the local engine refuses
+    them)."""
+    return [flag for dest, (flag, default) in RAY_ONLY.items()
+            if getattr(args, dest, default) != default]  # fmt: skip
 
 
 def run_from_args(args: argparse.Namespace, stream: Any = None) -> int:
@@ -77,6 +83,7 @@ def run_from_args(args: argparse.Namespace, stream: Any = None) -> int:
         ConfigError: ``--engine`` is not ``ray``, or a local-only option is given.
         PickpointError: whatever :func:`~pickpoint.scale.detect_ray` refuses.
     """
+    from pickpoint.pipeline.commands import detect_config
     from pickpoint.scale.run import detect_ray
 
     if getattr(args, "engine", "ray") != "ray":
@@ -89,7 +96,7 @@ def run_from_args(args: argparse.Namespace, stream: Any = None) -> int:
     sources = [(args.source, depth)] if depth else args.source
     weights = getattr(args, "weights", None) or getattr(args, "model", None) or "default"
     summary = detect_ray(
-        sources, args.out, weights=weights, config=build_config(args), rig=args.rig,
+        sources, args.out, weights=weights, config=detect_config(args), rig=args.rig,
         hand_eye=args.hand_eye, workers=args.workers, batch_size=args.batch_size or 4,
         ray_address=args.ray_address, output_format=args.output_format,
         trust_checkpoint=bool(getattr(args, "trust_checkpoint", False)),
