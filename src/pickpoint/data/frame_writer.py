@@ -36,7 +36,7 @@ from pickpoint.data.fruit_task import (
     fruit_task_entry,
 )
 from pickpoint.data.ground_truth import frame_annotation, ground_truth
-from pickpoint.data.output import _imwrite
+from pickpoint.data.output import _imwrite, encode_training_image
 from pickpoint.data.synth import SceneGenerator, SynthFrame, SynthParams
 from pickpoint.data.synth.tomato_scene import generate_tomato_scene
 from pickpoint.data.tomato_task import (
@@ -117,7 +117,6 @@ class FrameWriter:
         """Render frame ``i`` and write its files; PNG writes go through ``submit``."""
         from pickpoint.data.formats import labelme as labelme_fmt
         from pickpoint.data.formats.yolo_pose import write_labels
-        from pickpoint.rgbd import RGBDFrame
         from pickpoint.rgbd.encode import FAR_MM, NEAR_MM
         from pickpoint.rgbd.encodings import write_encoded_image
 
@@ -168,17 +167,7 @@ class FrameWriter:
         for suffix, s in self._variants(sample, i):
             name = fid if suffix == "orig" else f"{fid}_{suffix}"
             a = ImageAnn(f"images/{split}/{name}.png", s.ann.width, s.ann.height, s.ann.objects)
-            if s.depth.any():
-                x = enc.encode(RGBDFrame(s.color, s.depth, rig, frame_id=name), NEAR_MM, FAR_MM)
-            elif enc.encode_color_only is not None:
-                # nothing within sensor range (possible with custom params): depth-derived
-                # channels 0 (an RGBDFrame refuses all-zero depth)
-                x = enc.encode_color_only(s.color)
-            else:
-                raise ConfigError(
-                    f"synth: frame {name} has no depth reading and encoding {enc.name!r} "
-                    "cannot encode a frame without depth"
-                )
+            x = encode_training_image(enc, s.color, s.depth, rig, name)
             submit(write_encoded_image, out / "images" / split / f"{name}.png", x, enc,
                    NEAR_MM, FAR_MM)  # fmt: skip
             write_labels(out / "labels" / split / f"{name}.txt", a)

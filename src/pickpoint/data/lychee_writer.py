@@ -43,7 +43,14 @@ from pickpoint.data.lychee_task import (
     lychee_gt,
     lychee_targets,
 )
-from pickpoint.data.output import _imwrite, _interrupted, _mark_incomplete, _prepare_out, _settle
+from pickpoint.data.output import (
+    _imwrite,
+    _interrupted,
+    _mark_incomplete,
+    _prepare_out,
+    _settle,
+    encode_training_image,
+)
 from pickpoint.data.split import SPLITS, split_sources
 from pickpoint.data.synth import SynthFrame, SynthParams
 from pickpoint.data.synth.lychee_scene import KIND_ROLES, LIGHT_SHARES, LYCHEE_PARAMS
@@ -117,7 +124,7 @@ def write_lychee_dataset(
 
     from pickpoint.data.formats.yolo_pose import write_data_yaml, write_labels
     from pickpoint.data.writer import WRITER_THREAD_PREFIX
-    from pickpoint.rgbd import CameraRig, RGBDFrame
+    from pickpoint.rgbd import CameraRig
     from pickpoint.rgbd.encode import FAR_MM, NEAR_MM
     from pickpoint.rgbd.encodings import get_encoding, write_encoded_image
 
@@ -190,16 +197,7 @@ def write_lychee_dataset(
             (raw / f"{fid}.json").write_text(
                 json.dumps(gt, separators=(",", ":")), encoding="utf-8"
             )
-            if frame.depth_mm.any():
-                x = enc.encode(RGBDFrame(frame.color, frame.depth_mm, rig, frame_id=fid),
-                               NEAR_MM, FAR_MM)  # fmt: skip
-            elif enc.encode_color_only is not None:
-                x = enc.encode_color_only(frame.color)
-            else:
-                raise ConfigError(
-                    f"synth: frame {fid} has no depth reading and encoding {enc.name!r} "
-                    "cannot encode a frame without depth"
-                )
+            x = encode_training_image(enc, frame.color, frame.depth_mm, rig, fid)
             jobs.append(pool.submit(write_encoded_image, out / "images" / split / f"{fid}.png",
                                     x, enc, NEAR_MM, FAR_MM))  # fmt: skip
             write_labels(out / "labels" / split / f"{fid}.txt", ann)

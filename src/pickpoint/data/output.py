@@ -26,6 +26,26 @@ _OUTPUTS = ("images", "labels", "raw", "annotations", "labelme", "data.yaml", "s
             "contact_sheet.png")  # fmt: skip
 
 
+def encode_training_image(enc, color: np.ndarray, depth_mm: np.ndarray, rig, name: str):
+    """The network image of one synthetic frame in encoding ``enc`` (the dataset writers').
+
+    ``color`` (H, W, 3) uint8 RGB, ``depth_mm`` (H, W) uint16. A frame with no depth reading at
+    all (possible with custom parameters) gets the encoding's colour-only form, its depth-derived
+    channels 0 (an ``RGBDFrame`` refuses all-zero depth); an encoding without one is refused.
+    """
+    from pickpoint.rgbd import RGBDFrame
+    from pickpoint.rgbd.encode import FAR_MM, NEAR_MM
+
+    if depth_mm.any():
+        return enc.encode(RGBDFrame(color, depth_mm, rig, frame_id=name), NEAR_MM, FAR_MM)
+    if enc.encode_color_only is not None:
+        return enc.encode_color_only(color)
+    raise ConfigError(
+        f"synth: frame {name} has no depth reading and encoding {enc.name!r} "
+        "cannot encode a frame without depth"
+    )
+
+
 def _prepare_out(out: Path, overwrite: bool) -> None:
     """Refuse a non-empty output folder (stale frames of an earlier run would mix in), or, with
     ``overwrite``, remove only what a previous ``pickpoint synth`` wrote there."""
