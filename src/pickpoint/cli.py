@@ -40,6 +40,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pickpoint.pipeline.commands",
     "pickpoint.eval.commands",
     "pickpoint.eval.explain_commands",
+    "pickpoint.eval.second_look_commands",
     "pickpoint.models.commands",
     "pickpoint.models.seg_commands",
     "pickpoint.data.commands",

@@ -6,18 +6,77 @@ it with a YOLOv8-pose head. So a target's point ``cut`` is the pose keypoint 0 o
 a pickable class whose keypoint confidence reaches ``PerceptionConfig.keypoint_conf``; a
 non-pickable bunch has no point (NaN) and is reported for obstacle awareness only. Its depth
 (for the working-distance filter) is then the box's robust depth, taken by the shared 3D stage.
+
+Beyond the paper, a checkpoint may carry a *second look* (:mod:`pickpoint.models.second_look`,
+docs/decisions.md "Second look"): the detector then runs with the low score gate
+``candidate_conf``, a small network re-reads each candidate at full resolution around its
+picking point and decides its class, its score and a point offset; the final threshold is the
+second look's ``min_score`` (chosen with it, stored in the checkpoint), not
+``PerceptionConfig.conf``. ``method_options: {second_look: false}`` runs the detector alone.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from pickpoint.errors import ConfigError
-from pickpoint.pipeline.methods.base import Method, MethodOutput, register_method
+from pickpoint.pipeline.methods.base import (
+    Method,
+    MethodOutput,
+    options_from_mapping,
+    register_method,
+)
 
-__all__ = ["StarBL"]
+__all__ = ["StarBL", "StarBLOptions"]
+
+
+@dataclass(frozen=True)
+class StarBLOptions:
+    """Settings of the seed 000 method (``PerceptionConfig.method_options``).
+
+    Attributes:
+        second_look: use the checkpoint's second look when it has one.
+        candidate_conf: detector score gate of the candidates the second look reads.
+        min_score: final threshold on the second look's score; ``None`` = the one stored with
+            it (chosen on a calibration split, docs/model-card.md).
+        nms_iou: IoU of the class-agnostic NMS after the second look.
+        refine_point: move the picking point by the second look's offset.
+        classify: let the second look decide class and score (``False``: it only moves the
+            points; the detector's class and score stand); ``None`` = as stored with it.
+    """
+
+    second_look: bool = True
+    candidate_conf: float = 0.05
+    min_score: float | None = None
+    nms_iou: float = 0.6
+    refine_point: bool = True
+    classify: bool | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("second_look", "refine_point", "classify"):
+            if name == "classify" and self.classify is None:
+                continue
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"starbl method option {name}: expected true or false, got "
+                                  f"{getattr(self, name)!r}")  # fmt: skip
+        for name in ("candidate_conf", "nms_iou", "min_score"):
+            v = getattr(self, name)
+            if name == "min_score" and v is None:
+                continue
+            if isinstance(v, bool) or not isinstance(v, int | float) or not 0 <= v <= 1:
+                raise ConfigError(f"starbl method option {name}: expected 0..1, got {v!r}")
+
+
+@dataclass
+class _Looked:
+    """What :meth:`StarBL.predict` hands to :meth:`StarBL.postprocess` with a second look:
+    the detector's results and the full-resolution network input they came from."""
+
+    results: Any
+    image: np.ndarray
 
 
 @register_method
@@ -30,13 +89,49 @@ class StarBL(Method):
     task = "pose"
     cites = "seed 000 §2.1.3, §2.2"
 
+    def __init__(self, config: Any, names: dict[int, str]) -> None:
+        super().__init__(config, names)
+        self.options = options_from_mapping(
+            StarBLOptions, getattr(config, "method_options", None), "starbl"
+        )
+        #: the checkpoint's :class:`~pickpoint.models.second_look_runtime.SecondLook`, or None
+        self.second_look = None
+
     def check_model(self, model: Any, model_name: str) -> None:
+        """Refuse a model without a keypoint head; load the checkpoint's second look (on the
+        pipeline's backend) when it has one and ``second_look`` is on."""
         super().check_model(model, model_name)
         kpt = getattr(getattr(model, "model", model), "kpt_shape", None)
         if kpt is not None and int(kpt[0]) < 1:
             raise ConfigError(f"method 'starbl' needs a keypoint head; {model_name} has {kpt}")
+        if not self.options.second_look:
+            return
+        from pickpoint.models.second_look import read_state
+
+        state = read_state(getattr(model, "ckpt", None), model_name)
+        if state is None:
+            return
+        from pickpoint.models.second_look_runtime import SecondLook
+        from pickpoint.pipeline.backends import backend_of
+
+        self.second_look = SecondLook(state, backend_of(model), model_name)
+
+    @property
+    def batches(self) -> bool:
+        """Frames run in batches only without a second look (it reads each frame)."""
+        return self.second_look is None
+
+    def predict(self, model: Any, x: np.ndarray, imgsz: int) -> Any:
+        if self.second_look is None:
+            return super().predict(model, x, imgsz)
+        cfg = self.config
+        res = model.predict(x, imgsz=imgsz, conf=self.options.candidate_conf, iou=cfg.iou,
+                            device=cfg.device, verbose=False)[0]  # fmt: skip
+        return _Looked(res, x)
 
     def postprocess(self, pred: Any) -> MethodOutput:
+        if isinstance(pred, _Looked):
+            return self._second_look(pred)
         boxes = pred.boxes
         n = 0 if boxes is None else len(boxes)
         if n == 0:
@@ -55,3 +150,29 @@ class StarBL(Method):
             xy[has, 0] = kxy[has]
             pconf[has, 0] = kc[has]
         return MethodOutput(cls, conf, xyxy, xy, pconf)
+
+    def _second_look(self, pred: _Looked) -> MethodOutput:
+        from pickpoint.models.second_look import candidates_from_results, decide
+
+        look, o = self.second_look, self.options
+        cand = candidates_from_results(pred.results)
+        if len(cand) == 0:
+            return MethodOutput.empty(1)
+        if len(self.pickable_ids) != 1 or len(self.names) != 2:
+            raise ConfigError("the second look decides between one pickable and one "
+                              f"non-pickable class; the model has {self.names}")  # fmt: skip
+        pick_id = self.pickable_ids[0]
+        other = next(k for k in self.names if k != pick_id)
+        keep, cls, score, pts = decide(
+            cand, look(pred.image, cand), look.min_score if o.min_score is None else o.min_score,
+            o.nms_iou, o.refine_point, look.classify if o.classify is None else o.classify,
+            pick_id, other,
+        )  # fmt: skip
+        n = len(keep)
+        xy = np.full((n, 1, 2), np.nan, np.float32)
+        pconf = np.full((n, 1), np.nan, np.float32)
+        kc = cand.point_conf[keep]
+        has = (cls == pick_id) & (kc >= self.config.keypoint_conf)
+        xy[has, 0] = pts[has]
+        pconf[has, 0] = kc[has]
+        return MethodOutput(cls, score, cand.xyxy[keep], xy, pconf)

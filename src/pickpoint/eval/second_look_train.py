@@ -1,0 +1,305 @@
+"""Training the second look (:mod:`pickpoint.models.second_look`) on a detector's candidates.
+
+1. :func:`collect`: the detector runs on every image of a labelled split at a low score gate
+   (``candidate_conf``); each candidate is labelled by the ground-truth bunch it overlaps
+   (IoU >= 0.5: its class, pickable 0 / non-pickable 1; none: 2, no bunch) and, for a pickable
+   bunch with a visible picking point, the offset from the predicted to the labelled point.
+   Crops (window + 2 x jitter pixels) are kept as uint8.
+2. :func:`train`: AdamW with a cosine schedule; cross-entropy on the three classes and a
+   smooth-L1 loss on the offsets; random shifts of up to ``jitter`` pixels (the offset target
+   moves with the crop) and horizontal flips (offset and point position mirrored).
+3. :func:`choose_min_score`: the score threshold with the best pickable F1 on another split,
+   through :func:`pickpoint.models.second_look.decide` - the function the pipeline applies.
+
+Use a split the detector was not trained on: on its own training images a detector's
+candidates are more confident and better placed than on new frames, and the second look would
+learn that. The shipped model's recipe is in docs/model-card.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from pickpoint.errors import ConfigError
+from pickpoint.eval.dataset import SplitData
+from pickpoint.eval.instances import Instances
+from pickpoint.eval.matching import box_iou, detection_counts
+from pickpoint.models.second_look import (
+    OFFSET_SCALE_PX,
+    Candidates,
+    candidate_features,
+    candidates_from_results,
+    crop_windows,
+    decide,
+)
+
+__all__ = ["FrameCandidates", "collect", "train", "choose_min_score", "outputs_of"]
+
+NO_BUNCH = 2
+THRESHOLDS = tuple(round(0.25 + 0.05 * k, 2) for k in range(12))  # 0.25 .. 0.80
+
+
+@dataclass
+class FrameCandidates:
+    """One image's candidates with their labels.
+
+    Attributes:
+        cand: the detector's :class:`Candidates`. crops: (N, C, S, S) uint8 with
+            S = window + 2 * jitter, centred on the candidates' points. feats: (N, 7) float32.
+        label: (N,) int64 0 pickable / 1 non-pickable / 2 no bunch. offset: (N, 2) float32
+            labelled minus predicted point, pixels; NaN where there is no labelled point.
+        gt: the image's ground truth.
+    """
+
+    cand: Candidates
+    crops: np.ndarray
+    feats: np.ndarray
+    label: np.ndarray
+    offset: np.ndarray
+    gt: Instances
+
+
+def label_candidates(cand: Candidates, gt: Instances, iou: float = 0.5):
+    """(labels (N,), offsets (N, 2)) of candidates against one image's ground truth."""
+    n = len(cand)
+    label = np.full(n, NO_BUNCH, np.int64)
+    offset = np.full((n, 2), np.nan, np.float32)
+    if n == 0 or len(gt.boxes) == 0:
+        return label, offset
+    ious = box_iou(cand.xyxy.astype(np.float64), gt.boxes)
+    best = ious.argmax(1)
+    hit = ious[np.arange(n), best] >= iou
+    label[hit] = gt.classes[best[hit]]
+    if gt.keypoints is not None and gt.visible is not None:
+        ok = hit & (gt.classes[best] == 0) & gt.visible[best, 0]
+        offset[ok] = gt.keypoints[best[ok], 0] - cand.point[ok]
+    return label, offset
+
+
+def collect(
+    detector,
+    split: SplitData,
+    imgsz: int,
+    window: int,
+    jitter: int = 8,
+    candidate_conf: float = 0.05,
+    iou: float = 0.7,
+    channels: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[FrameCandidates]:
+    """The labelled candidates of every image of ``split`` (step 1 of the module docstring)."""
+    out = []
+    for i in range(len(split.images)):
+        img = split.read(i, channels)
+        pred = detector.predict(img, imgsz=imgsz, conf=candidate_conf, iou=iou, verbose=False)[0]
+        cand = candidates_from_results(pred)
+        gt = split.ground_truth[i]
+        label, offset = label_candidates(cand, gt)
+        crops = crop_windows(img, cand.point, window + 2 * jitter)
+        crops8 = np.rint(crops * 255.0).astype(np.uint8)
+        out.append(FrameCandidates(cand, crops8, candidate_features(cand, img.shape[:2]),
+                                   label, offset, gt))  # fmt: skip
+        if progress:
+            progress(i + 1, len(split.images))
+    return out
+
+
+def _stack(frames: Sequence[FrameCandidates]):
+    crops = np.concatenate([f.crops for f in frames]) if frames else np.zeros((0, 1, 1, 1))
+    feats = np.concatenate([f.feats for f in frames])
+    label = np.concatenate([f.label for f in frames])
+    offset = np.concatenate([f.offset for f in frames])
+    return crops, feats, label, offset
+
+
+def train(
+    frames: Sequence[FrameCandidates],
+    window: int,
+    jitter: int = 8,
+    epochs: int = 30,
+    batch: int = 64,
+    lr: float = 2e-3,
+    seed: int = 0,
+    log: Callable[[str], None] = print,
+):
+    """The trained second-look network (torch, eval mode) on the candidates of ``frames``."""
+    import torch
+    import torch.nn.functional as F
+
+    from pickpoint.models.second_look import build_net
+
+    crops, feats, label, offset = _stack(frames)
+    if len(label) == 0:
+        raise ConfigError("second look: the detector gave no candidates on the training split")
+    if not (label == 0).any():
+        raise ConfigError("second look: no candidate overlaps a pickable bunch in the training "
+                          "split (check its labels and the detector)")  # fmt: skip
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    net = build_net(crops.shape[1], window)
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
+    steps = epochs * int(np.ceil(len(label) / batch))
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, lr, total_steps=steps, pct_start=0.1)
+    has_off = np.isfinite(offset[:, 0])
+    for epoch in range(epochs):
+        net.train()
+        order = rng.permutation(len(label))
+        total = 0.0
+        for s in range(0, len(order), batch):
+            b = order[s : s + batch]
+            sx, sy = rng.integers(-jitter, jitter + 1, (2, len(b)))
+            x = np.stack([crops[j, :, jitter + dy : jitter + dy + window,
+                                jitter + dx : jitter + dx + window]
+                          for j, dx, dy in zip(b, sx, sy, strict=True)])  # fmt: skip
+            f = feats[b].copy()
+            off = offset[b] - np.stack([sx, sy], 1)  # the crop centre moved by (sx, sy)
+            flip = rng.random(len(b)) < 0.5
+            x[flip] = x[flip, :, :, ::-1]
+            off[flip, 0] *= -1
+            f[flip, 5] = 1.0 - f[flip, 5]
+            xt = torch.from_numpy(np.ascontiguousarray(x, np.float32) / 255.0)
+            out = net(xt, torch.from_numpy(f))
+            loss = F.cross_entropy(out[:, :3], torch.from_numpy(label[b]))
+            m = has_off[b]
+            if m.any():
+                target = torch.from_numpy(off[m].astype(np.float32) / OFFSET_SCALE_PX)
+                loss = loss + F.smooth_l1_loss(out[torch.from_numpy(m), 3:5], target)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            total += float(loss.detach()) * len(b)
+        log(f"second look epoch {epoch + 1}/{epochs}: loss {total / len(label):.4f}")
+    return net.eval()
+
+
+def outputs_of(net, frames: Sequence[FrameCandidates], window: int, jitter: int = 8):
+    """(N_i, 5) network outputs for each frame's candidates (centre crops, no augmentation)."""
+    import torch
+
+    outs = []
+    with torch.inference_mode():
+        for fr in frames:
+            if len(fr.label) == 0:
+                outs.append(np.zeros((0, 5), np.float32))
+                continue
+            x = fr.crops[:, :, jitter : jitter + window, jitter : jitter + window]
+            xt = torch.from_numpy(np.ascontiguousarray(x, np.float32) / 255.0)
+            outs.append(net(xt, torch.from_numpy(fr.feats)).numpy())
+    return outs
+
+
+def _instances(
+    cand: Candidates, out: np.ndarray, min_score: float, nms_iou: float, classify: bool
+) -> Instances:
+    keep, cls, score, pts = decide(cand, out, min_score, nms_iou, classify=classify)
+    return Instances(cand.xyxy[keep].astype(np.float64), cls, score.astype(np.float64),
+                     pts[:, None].astype(np.float64), np.ones((len(keep), 1), bool))  # fmt: skip
+
+
+def choose_min_score(
+    outputs: Sequence[np.ndarray],
+    frames: Sequence[FrameCandidates],
+    classify: bool = True,
+    nms_iou: float = 0.6,
+    thresholds: Sequence[float] = THRESHOLDS,
+) -> tuple[float, list[dict[str, float]]]:
+    """The threshold with the best pickable F1 (IoU >= 0.5) and the sweep, one row per
+    threshold: ``min_score``, ``P``, ``R``, ``F1``, ``median_px`` (matched pickable points,
+    refined). ``classify`` as in :func:`~pickpoint.models.second_look.decide` (without it the
+    threshold is on the detector's score)."""
+    from pickpoint.eval.matching import match_instances
+
+    gts = [f.gt for f in frames]
+    rows = []
+    for t in thresholds:
+        preds = [
+            _instances(f.cand, o, t, nms_iou, classify)
+            for f, o in zip(frames, outputs, strict=True)
+        ]
+        c = detection_counts(preds, gts, conf=0.0, class_ids=[0])
+        errs = []
+        for p, g in zip(preds, gts, strict=True):
+            m = match_instances(p, g)
+            for i, j in zip(m.pred, m.gt, strict=True):
+                if g.classes[j] == 0 and g.visible is not None and g.visible[j, 0]:
+                    errs.append(float(np.linalg.norm(p.keypoints[i, 0] - g.keypoints[j, 0])))
+        f1 = 2 * c.precision * c.recall / max(c.precision + c.recall, 1e-9)
+        med = round(float(np.median(errs)), 3) if errs else float("nan")
+        rows.append({"min_score": float(t), "P": round(c.precision, 4), "R": round(c.recall, 4),
+                     "F1": round(f1, 4), "median_px": med})  # fmt: skip
+    best = max(rows, key=lambda r: (r["F1"], -abs(r["min_score"] - 0.5)))
+    return best["min_score"], rows
+
+
+def fit_second_look(
+    detector_path: str,
+    data_yaml: str,
+    out: str,
+    train_split: str = "train",
+    calib_split: str = "val",
+    imgsz: int | None = None,
+    window: int = 64,
+    epochs: int = 15,
+    candidate_conf: float = 0.05,
+    seed: int = 0,
+    log: Callable[[str], None] = print,
+) -> dict:
+    """Train a second look for ``detector_path`` on ``train_split`` of ``data_yaml``, choose
+    its operating point on ``calib_split`` and write detector + second look to ``out``.
+
+    On the calibration split three ways are scored at their best threshold: the detector
+    alone, the second look moving points only, and the second look deciding class and score
+    too; the stored ``classify`` is whichever of the last two has the higher pickable F1
+    (ties: points only). Returns the report (sweeps, choice, counts) that is also written as
+    JSON beside ``out``.
+    """
+    import json
+    from pathlib import Path
+
+    from pickpoint.eval.dataset import load_split
+    from pickpoint.models import PickpointYOLO
+    from pickpoint.models.second_look_runtime import attach_second_look, make_state
+
+    det = PickpointYOLO(detector_path)
+    args = (getattr(det, "ckpt", None) or {}).get("train_args", {})
+    size = imgsz or int(np.atleast_1d(args.get("imgsz", 640))[0])
+    channels = int(det.model.yaml.get("channels", 3))
+    splits = {}
+    for name in (train_split, calib_split):
+        split = load_split(data_yaml, name)
+        if not split.images:
+            raise ConfigError(f"{data_yaml}: split {name!r} has no images")
+        log(f"second look: detector candidates on {len(split.images)} {name} images")
+        splits[name] = collect(det, split, size, window, candidate_conf=candidate_conf,
+                               channels=channels)  # fmt: skip
+    net = train(splits[train_split], window, epochs=epochs, seed=seed, log=log)
+    calib = splits[calib_split]
+    outputs = outputs_of(net, calib, window)
+    zero = [np.zeros_like(o) for o in outputs]  # no offsets: the detector's own points
+    sweeps = {
+        "detector": choose_min_score(zero, calib, classify=False),
+        "points": choose_min_score(outputs, calib, classify=False),
+        "classify": choose_min_score(outputs, calib, classify=True),
+    }
+    f1 = {k: max(r["F1"] for r in rows) for k, (_, rows) in sweeps.items()}
+    classify = f1["classify"] > f1["points"]
+    chosen = sweeps["classify" if classify else "points"][0]
+    trained_on = f"{data_yaml}:{train_split} ({len(splits[train_split])} images)"
+    state = make_state(net, channels, window, chosen, classify, trained_on)
+    attach_second_look(detector_path, out, state)
+    report = {
+        "detector": str(detector_path), "data": str(data_yaml), "imgsz": size,
+        "window": window, "epochs": epochs, "candidate_conf": candidate_conf, "seed": seed,
+        "train_candidates": int(sum(len(f.label) for f in splits[train_split])),
+        "classify": classify, "min_score": chosen, "best_f1": f1,
+        "sweeps": {k: rows for k, (_, rows) in sweeps.items()},
+    }  # fmt: skip
+    Path(out).with_suffix(".second-look.json").write_text(json.dumps(report, indent=2))
+    log(f"second look: {'classifies and moves points' if classify else 'moves points only'}, "
+        f"min_score {chosen}; calibration F1 detector {f1['detector']:.3f}, points "
+        f"{f1['points']:.3f}, classify {f1['classify']:.3f}; wrote {out}")  # fmt: skip
+    return report

@@ -1,0 +1,251 @@
+"""A second look at each StarBL-YOLO candidate: full-resolution crop -> class and point offset.
+
+Beyond seed 000 (docs/decisions.md, "Second look"). Whether a cherry-tomato bunch is pickable
+depends on whether its peduncle is visible around the picking point (seed 000 §2.1.3): a
+structure one or two pixels wide at the network's 256 px input. The detector finds the bunches
+but splits its score between the two classes on the borderline ones (docs/model-card-notes.md).
+The second look re-reads every candidate at the frame's own resolution:
+
+    candidate (box, class, score, keypoint)  ->  W x W crop of the network input at full
+    resolution, centred on the predicted picking point, + 7 scalar features of the candidate
+    ->  small CNN  ->  p(pickable), p(non-pickable), p(no bunch) and a (dx, dy) pixel offset
+    of the picking point.
+
+:func:`decide` turns those into the final targets (one class, a score, the moved point,
+class-agnostic NMS); the pipeline (:mod:`pickpoint.pipeline.methods.starbl`) and the trainer's
+operating-point search (:mod:`pickpoint.eval.second_look_train`) share it, so the threshold
+chosen is the one applied. The network lives inside the detector's checkpoint under
+:data:`CHECKPOINT_KEY` (plain tensors and numbers: it loads with the restricted loader,
+docs/trust.md); a checkpoint fine-tuned from it has none, as it should (the second look is
+trained on one detector's candidates).
+
+Crops are in the network input's channel order and scale (B, G, R[, D] uint8 / 255, the
+training dataloader's), zero outside the frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pickpoint.errors import CheckpointError, ShapeError
+
+__all__ = [
+    "CHECKPOINT_KEY",
+    "NUM_FEATURES",
+    "OFFSET_SCALE_PX",
+    "Candidates",
+    "SecondLookNet",
+    "build_net",
+    "candidate_features",
+    "candidates_from_results",
+    "crop_windows",
+    "decide",
+    "read_state",
+]
+
+#: Key of the second look inside a checkpoint dict.
+CHECKPOINT_KEY = "pickpoint_second_look"
+#: Scalar features per candidate (:func:`candidate_features`).
+NUM_FEATURES = 7
+#: The network predicts offsets in units of this many pixels.
+OFFSET_SCALE_PX = 16.0
+STATE_VERSION = 1
+
+
+@dataclass
+class Candidates:
+    """The detector's candidates of one frame (N boxes, before the second look).
+
+    Attributes:
+        xyxy: (N, 4) float32 pixels, corner origin. cls: (N,) int64 detector class.
+        conf: (N,) float32 detector score. point: (N, 2) float32 predicted picking point
+            (pixels, corner origin; every box has one, also non-pickable ones).
+        point_conf: (N,) float32 keypoint confidence.
+    """
+
+    xyxy: np.ndarray
+    cls: np.ndarray
+    conf: np.ndarray
+    point: np.ndarray
+    point_conf: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.xyxy = np.asarray(self.xyxy, np.float32).reshape(-1, 4)
+        n = len(self.xyxy)
+        self.cls = np.asarray(self.cls, np.int64).reshape(n)
+        self.conf = np.asarray(self.conf, np.float32).reshape(n)
+        self.point = np.asarray(self.point, np.float32).reshape(n, 2)
+        self.point_conf = np.asarray(self.point_conf, np.float32).reshape(n)
+
+    def __len__(self) -> int:
+        return len(self.xyxy)
+
+
+def crop_windows(image: np.ndarray, centres_xy: np.ndarray, window: int) -> np.ndarray:
+    """(N, C, window, window) float32 crops of ``image`` centred on ``centres_xy``.
+
+    Args:
+        image: (H, W, C) uint8 network input at full resolution.
+        centres_xy: (N, 2) pixels, corner origin; the crop covers pixel columns
+            ``floor(x) - window // 2 ... + window - 1`` (same for rows).
+        window: crop side in pixels.
+    Returns values in [0, 1], zero where the window leaves the frame.
+    """
+    if image.ndim != 3 or image.dtype != np.uint8:
+        raise ShapeError(f"crop_windows: expected an (H, W, C) uint8 image, got "
+                         f"{image.shape} {image.dtype}")  # fmt: skip
+    c = np.asarray(centres_xy, np.float64).reshape(-1, 2)
+    h, w, ch = image.shape
+    half = window // 2
+    pad = np.zeros((h + 2 * window, w + 2 * window, ch), np.uint8)
+    pad[window : window + h, window : window + w] = image
+    out = np.zeros((len(c), ch, window, window), np.float32)
+    for i, (x, y) in enumerate(c):
+        if not (np.isfinite(x) and np.isfinite(y)):
+            continue
+        x0 = int(np.clip(np.floor(x), -window, w + window)) - half + window
+        y0 = int(np.clip(np.floor(y), -window, h + window)) - half + window
+        x0, y0 = int(np.clip(x0, 0, w + window)), int(np.clip(y0, 0, h + window))
+        out[i] = pad[y0 : y0 + window, x0 : x0 + window].transpose(2, 0, 1) / np.float32(255.0)
+    return out
+
+
+def candidate_features(cand: Candidates, image_hw: tuple[int, int]) -> np.ndarray:
+    """(N, 7) float32: detector score, detector class is pickable (class 0), keypoint
+    confidence, box width / image width, box height / image height, and the point's position
+    inside its box (0..1 across, 0..1 down; outside the box beyond 0..1)."""
+    h, w = image_hw
+    b = cand.xyxy.astype(np.float64)
+    bw = np.maximum(b[:, 2] - b[:, 0], 1.0)
+    bh = np.maximum(b[:, 3] - b[:, 1], 1.0)
+    px = np.nan_to_num((cand.point[:, 0] - b[:, 0]) / bw, nan=0.5)
+    py = np.nan_to_num((cand.point[:, 1] - b[:, 1]) / bh, nan=0.0)
+    f = np.stack([cand.conf, cand.cls == 0, np.nan_to_num(cand.point_conf), bw / w, bh / h,
+                  px, py], axis=1)  # fmt: skip
+    return f.astype(np.float32)
+
+
+def build_net(in_channels: int, window: int):
+    """The second-look CNN (torch): four stride-2 Conv-BN-SiLU stages on the crop, flattened
+    (the stalk's position in the window matters), joined with the scalar features, two linear
+    layers -> 5 outputs (3 class logits: pickable, non-pickable, no bunch; 2 point offsets in
+    :data:`OFFSET_SCALE_PX` units). About 0.3 M parameters, 4 M multiply-adds at 64 px."""
+    import torch
+    from torch import nn
+
+    class SecondLookNet(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            widths = (16, 32, 64, 96)
+            layers, c = [], in_channels
+            for out in widths:
+                layers += [nn.Conv2d(c, out, 3, 2, 1, bias=False),
+                           nn.BatchNorm2d(out), nn.SiLU()]  # fmt: skip
+                c = out
+            self.body = nn.Sequential(*layers)
+            side = window // 16
+            self.head = nn.Sequential(
+                nn.Linear(c * side * side + NUM_FEATURES, 128), nn.SiLU(), nn.Dropout(0.1),
+                nn.Linear(128, 5),
+            )  # fmt: skip
+
+        def forward(self, crops: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
+            z = self.body(crops).flatten(1)
+            return self.head(torch.cat([z, feats], 1))
+
+    return SecondLookNet()
+
+
+SecondLookNet = build_net  # the class is built per input size; the factory is the public name
+
+
+def read_state(ckpt: Any, source: str = "checkpoint") -> dict[str, Any] | None:
+    """The second look stored in a checkpoint dict (``None`` when it has none), checked."""
+    if not isinstance(ckpt, dict) or CHECKPOINT_KEY not in ckpt:
+        return None
+    state = ckpt[CHECKPOINT_KEY]
+    need = {"version", "window", "channels", "state_dict", "min_score", "classify"}
+    if not isinstance(state, dict) or not need <= set(state):
+        have = sorted(state) if isinstance(state, dict) else type(state).__name__
+        raise CheckpointError(f"{source}: {CHECKPOINT_KEY} must hold {sorted(need)}, has {have}")
+    if state["version"] != STATE_VERSION:
+        raise CheckpointError(f"{source}: {CHECKPOINT_KEY} version {state['version']!r}; this "
+                              f"pickpoint reads version {STATE_VERSION}")  # fmt: skip
+    return state
+
+
+def softmax(logits: np.ndarray) -> np.ndarray:
+    """Row-wise softmax of (N, K) logits."""
+    z = logits - logits.max(axis=1, keepdims=True)
+    e = np.exp(z)
+    return e / e.sum(axis=1, keepdims=True)
+
+
+def decide(
+    cand: Candidates,
+    outputs: np.ndarray,
+    min_score: float,
+    nms_iou: float = 0.6,
+    refine_point: bool = True,
+    classify: bool = True,
+    pickable_id: int = 0,
+    non_pickable_id: int = 1,
+) -> tuple[np.ndarray, ...]:
+    """The targets of one frame from the candidates and the network's (N, 5) outputs.
+
+    With ``classify`` each candidate takes the likelier of pickable / non-pickable and that
+    probability as its score, and class-agnostic NMS at ``nms_iou`` (``cv2.dnn.NMSBoxes``)
+    keeps one box per bunch (the detector's class-aware NMS may have left one of each class).
+    Without it the detector's class and score stand (the second look only moves points). Then
+    targets scoring under ``min_score`` are dropped, and a pickable target's point moves by the
+    predicted offset when ``refine_point``. Returns (keep indices into the candidates, class
+    ids, scores, points (K, 2)), highest score first.
+    """
+    import cv2
+
+    n = len(cand)
+    outputs = np.asarray(outputs, np.float32)
+    if outputs.shape != (n, 5):
+        raise ShapeError(f"second look: expected ({n}, 5) outputs, got {outputs.shape}")
+    if n == 0:
+        empty = np.zeros(0, np.int64)
+        return empty, empty, np.zeros(0, np.float32), np.zeros((0, 2), np.float32)
+    if classify:
+        prob = softmax(outputs[:, :3].astype(np.float64))
+        is_pick = prob[:, 0] >= prob[:, 1]
+        score = np.where(is_pick, prob[:, 0], prob[:, 1]).astype(np.float32)
+        cls_all = np.where(is_pick, pickable_id, non_pickable_id).astype(np.int64)
+        b = cand.xyxy.astype(np.float64)
+        xywh = np.stack([b[:, 0], b[:, 1], b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]], 1)
+        above = np.flatnonzero(score >= min_score)
+        idx = cv2.dnn.NMSBoxes(xywh[above].tolist(), score[above].tolist(), 0.0, float(nms_iou))
+        keep = above[np.asarray(idx, np.int64).reshape(-1)]
+    else:
+        score, cls_all = cand.conf, cand.cls
+        keep = np.flatnonzero(score >= min_score)
+    keep = keep[np.argsort(-score[keep], kind="stable")]
+    cls = cls_all[keep]
+    pts = cand.point[keep].copy()
+    if refine_point:
+        pick = cls == pickable_id
+        pts[pick] += outputs[keep][pick, 3:5] * OFFSET_SCALE_PX
+    return keep, cls, score[keep].astype(np.float32), pts
+
+
+def candidates_from_results(pred: Any) -> Candidates:
+    """The candidates of one Ultralytics-style ``Results`` of a one-keypoint pose model (torch
+    or the ONNX backend's NumPy results): every box with its raw keypoint."""
+    boxes = pred.boxes
+    n = 0 if boxes is None else len(boxes)
+    if n == 0:
+        z = np.zeros(0, np.float32)
+        return Candidates(np.zeros((0, 4)), np.zeros(0, np.int64), z, np.zeros((0, 2)), z)
+    kps = getattr(pred, "keypoints", None)
+    if kps is None or kps.xy is None or kps.xy.shape[1] == 0:
+        raise ShapeError("second look: the detector's results carry no keypoints")
+    kc = kps.conf[:, 0].cpu().numpy() if kps.conf is not None else np.ones(n)
+    return Candidates(boxes.xyxy.cpu().numpy(), boxes.cls.cpu().numpy(),
+                      boxes.conf.cpu().numpy(), kps.xy[:, 0].cpu().numpy(), kc)  # fmt: skip

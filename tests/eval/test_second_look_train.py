@@ -1,0 +1,143 @@
+"""Training the second look: labels, the operating-point sweep, learning, the command."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pickpoint.cli import main
+from pickpoint.errors import ConfigError
+from pickpoint.eval.instances import Instances
+from pickpoint.eval.second_look_train import (
+    FrameCandidates,
+    choose_min_score,
+    label_candidates,
+    outputs_of,
+    train,
+)
+from pickpoint.models.second_look import Candidates
+
+
+def _gt():
+    """One pickable bunch with a visible point at (15, 2), one non-pickable bunch."""
+    return Instances(
+        np.array([[0, 0, 30, 30], [100, 100, 140, 150]], float), np.array([0, 1]), None,
+        np.array([[[15, 2]], [[120, 101]]], float), np.array([[True], [False]]),
+    )  # fmt: skip
+
+
+def _cands():
+    return Candidates(
+        [[1, 0, 30, 31], [101, 100, 141, 150], [60, 60, 80, 80]], [0, 0, 1], [0.9, 0.6, 0.3],
+        [[12, 6], [118, 102], [70, 61]], [0.9, 0.8, 0.7],
+    )  # fmt: skip
+
+
+def test_label_candidates_hand_built():
+    label, offset = label_candidates(_cands(), _gt())
+    assert label.tolist() == [0, 1, 2]
+    np.testing.assert_allclose(offset[0], [3, -4])
+    assert np.isnan(offset[1:]).all()  # no visible pickable point behind the others
+
+
+def _frame(crops=None):
+    cand = _cands()
+    label, offset = label_candidates(cand, _gt())
+    crops = np.zeros((3, 4, 16, 16), np.uint8) if crops is None else crops
+    return FrameCandidates(cand, crops, np.zeros((3, 7), np.float32), label, offset, _gt())
+
+
+def test_choose_min_score_hand_computed():
+    fr = _frame()
+    # second look: cand 0 pickable 0.88, cand 1 pickable 0.6 (wrong: it is non-pickable),
+    # cand 2 no bunch; offsets move cand 0 onto the label (+3, -4 px = 3/16, -4/16)
+    logits = np.log(np.array([[0.88, 0.06, 0.06], [0.6, 0.2, 0.2], [0.1, 0.1, 0.8]]))
+    out = np.concatenate([logits, [[3 / 16, -4 / 16], [0, 0], [0, 0]]], 1).astype(np.float32)
+    best, rows = choose_min_score([out], [fr], classify=True, thresholds=(0.5, 0.7))
+    by = {r["min_score"]: r for r in rows}
+    assert by[0.5]["P"] == 0.5 and by[0.5]["R"] == 1.0  # cand 1 is a false pickable
+    assert by[0.7]["P"] == 1.0 and by[0.7]["R"] == 1.0 and best == 0.7
+    assert by[0.7]["median_px"] == pytest.approx(0.0, abs=1e-5)
+    # points only: the detector's own classes and scores (cand 1 pickable at 0.6)
+    _, rows = choose_min_score([out], [fr], classify=False, thresholds=(0.5, 0.7))
+    by = {r["min_score"]: r for r in rows}
+    assert by[0.5]["P"] == 0.5 and by[0.7]["P"] == 1.0
+
+
+def test_train_learns_a_separable_rule():
+    rng = np.random.default_rng(0)
+    frames = []
+    for _ in range(24):
+        crops = rng.integers(0, 40, (3, 4, 48, 48), np.uint8)
+        # pickable: a bright square in the middle; non-pickable: a bright band across (both
+        # inside the 32 px window wherever the +-8 px jitter puts it)
+        crops[0, :, 20:28, 20:28] = 250
+        crops[1, :, 22:26, :] = 250
+        frames.append(_frame(crops))
+    net = train(frames, 32, jitter=8, epochs=12, batch=16, lr=3e-3, log=lambda s: None)
+    outs = outputs_of(net, frames, 32, jitter=8)
+    pred = np.concatenate([o[:, :3].argmax(1) for o in outs])
+    want = np.concatenate([f.label for f in frames])
+    assert (pred == want).mean() >= 0.9
+
+
+def test_train_refuses_a_split_without_pickable_candidates():
+    fr = _frame()
+    fr.label[:] = 1
+    with pytest.raises(ConfigError, match="no candidate overlaps a pickable bunch"):
+        train([fr], 16, jitter=0, epochs=1, log=lambda s: None)
+
+
+@pytest.fixture(scope="module")
+def tiny_set(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sl") / "set"
+    assert main(["synth", "--out", str(out), "--n", "12", "--seed", "5", "--size", "640x480",
+                 "--split", "6:3:3", "--quiet"]) == 0  # fmt: skip
+    return out / "data.yaml"
+
+
+def test_command_writes_a_checkpoint_the_pipeline_uses(tiny_set, tmp_path):
+    from pickpoint.pipeline import HarvestPerception
+    from pickpoint.pipeline.weights import default_weights
+
+    out = tmp_path / "with-look.pt"
+    args = ["second-look", "--detector", str(default_weights()), "--data", str(tiny_set),
+            "--out", str(out), "--epochs", "1"]  # fmt: skip
+    assert main(args) == 0
+    report = json.loads(out.with_suffix(".second-look.json").read_text())
+    assert set(report["sweeps"]) == {"detector", "points", "classify"}
+    assert report["classify"] == (report["best_f1"]["classify"] > report["best_f1"]["points"])
+    hp = HarvestPerception(str(out), backend="torch")
+    assert hp.method.second_look is not None
+    assert hp.method.second_look.min_score == report["min_score"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--window", "40"], "--window must be a multiple of 16"),
+        (["--epochs", "0"], "--epochs must be >= 1"),
+        (["--calib-split", "train"], "must differ"),
+        (["--candidate-conf", "1.5"], "--candidate-conf must be in"),
+    ],
+)
+def test_command_refuses_bad_values(tmp_path, capsys, extra, message):
+    from pickpoint.pipeline.weights import default_weights
+
+    args = ["second-look", "--detector", str(default_weights()), "--data", "d.yaml",
+            "--out", str(tmp_path / "o.pt"), *extra]  # fmt: skip
+    assert main(args) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_command_refuses_missing_detector_and_overwriting_it(tmp_path, capsys):
+    assert main(["second-look", "--detector", str(tmp_path / "no.pt"), "--data", "d.yaml",
+                 "--out", str(tmp_path / "o.pt")]) == 2  # fmt: skip
+    assert "no such checkpoint" in capsys.readouterr().err
+    det = tmp_path / "d.pt"
+    det.write_bytes(b"x")
+    assert main(["second-look", "--detector", str(det), "--data", "d.yaml", "--out",
+                 str(det)]) == 2  # fmt: skip
+    assert "--out must differ" in capsys.readouterr().err

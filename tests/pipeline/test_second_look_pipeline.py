@@ -1,0 +1,118 @@
+"""The second look inside ``HarvestPerception`` (seed 000 method, docs/second-look.md).
+
+A hand-made second look whose network ignores its input (zero last layer, chosen bias) makes
+the expected outputs exact: a constant offset moves every pickable point by a known number of
+pixels, a constant class decides every target.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from pickpoint.data.synth import SceneGenerator
+from pickpoint.errors import ConfigError
+from pickpoint.models.second_look import OFFSET_SCALE_PX, build_net
+from pickpoint.models.second_look_runtime import attach_second_look, make_state
+from pickpoint.pipeline import HarvestPerception, PerceptionConfig
+from pickpoint.pipeline.weights import default_weights
+
+
+def _detector_only():
+    """The shipped detector without any second look it may carry."""
+    return {"second_look": False}
+
+
+def _constant_look(tmp_path, bias, classify, min_score=0.4, name="look.pt"):
+    net = build_net(4, 64)
+    with torch.no_grad():
+        last = net.head[-1]
+        last.weight.zero_()
+        last.bias.copy_(torch.tensor(bias, dtype=torch.float32))
+    state = make_state(net, 4, 64, min_score, classify, "constant test network")
+    return str(attach_second_look(default_weights(), tmp_path / name, state))
+
+
+@pytest.fixture(scope="module")
+def frames():
+    gen = SceneGenerator(seed=1)
+    return [gen.frame(i).rgbd_frame() for i in range(3)]
+
+
+@pytest.mark.parametrize("backend", ["torch", "onnx"])
+def test_points_only_moves_pickable_points_by_the_offset(tmp_path, frames, backend):
+    dx, dy = 0.25, -0.125  # -> +4 px, -2 px
+    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, dx, dy], classify=False)
+    looked = HarvestPerception(weights, backend=backend)
+    plain = HarvestPerception(
+        default_weights(),
+        config=PerceptionConfig(conf=0.4, method_options=_detector_only()),
+        backend=backend,
+    )
+    assert looked.method.second_look is not None and not looked.method.batches
+    moved = 0
+    for f in frames:
+        a, b = looked(f), plain(f)
+        assert a.class_id.tolist() == b.class_id.tolist()
+        np.testing.assert_allclose(a.confidence, b.confidence, atol=1e-6)
+        np.testing.assert_allclose(a.xyxy, b.xyxy, atol=1e-3)
+        pick = np.isfinite(b.pick_xy[:, 0])
+        want = b.pick_xy[pick] + np.array([dx, dy]) * OFFSET_SCALE_PX
+        np.testing.assert_allclose(a.pick_xy[pick], want, atol=1e-3)
+        assert np.isnan(a.pick_xy[~pick]).all()
+        moved += int(pick.sum())
+    assert moved >= 3
+
+
+def test_classify_takes_class_and_score_from_the_second_look(tmp_path, frames):
+    # pickable logit 3, others 0: every target pickable at e^3 / (e^3 + 2)
+    weights = _constant_look(tmp_path, [3.0, 0.0, 0.0, 0.0, 0.0], classify=True)
+    looked = HarvestPerception(weights, backend="torch")
+    p = np.exp(3) / (np.exp(3) + 2)
+    res = looked(frames[0])
+    assert len(res) >= 1 and (res.class_id == 0).all()
+    np.testing.assert_allclose(res.confidence, p, rtol=1e-5)
+    # above the stored min_score unless overridden
+    strict = HarvestPerception(
+        weights, config=PerceptionConfig(method_options={"min_score": 0.95}), backend="torch"
+    )
+    assert len(strict(frames[0])) == 0
+
+
+def test_second_look_off_is_the_detector_alone(tmp_path, frames):
+    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 1.0, 1.0], classify=False)
+    cfg = PerceptionConfig(conf=0.4, method_options={"second_look": False})
+    off = HarvestPerception(weights, config=cfg, backend="torch")
+    plain = HarvestPerception(
+        default_weights(),
+        config=PerceptionConfig(conf=0.4, method_options=_detector_only()),
+        backend="torch",
+    )
+    assert off.method.second_look is None and off.method.batches
+    a, b = off(frames[1]), plain(frames[1])
+    np.testing.assert_allclose(a.pick_xy, b.pick_xy, atol=1e-6)
+
+
+def test_batch_runs_frame_by_frame_with_the_same_results(tmp_path, frames):
+    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 0.5, 0.0], classify=False)
+    hp = HarvestPerception(weights, backend="torch")
+    batch = hp.perceive_batch(frames)
+    for f, r in zip(frames, batch, strict=True):
+        np.testing.assert_allclose(r.pick_xy, hp(f).pick_xy, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"min_score": 2}, "min_score: expected 0..1"),
+        ({"second_look": "yes"}, "second_look: expected true or false"),
+        ({"classify": 1}, "classify: expected true or false"),
+        ({"window": 32}, "known: candidate_conf, classify"),
+    ],
+)
+def test_bad_options_are_refused(options, message):
+    with pytest.raises(ConfigError, match=message):
+        HarvestPerception(
+            default_weights(), config=PerceptionConfig(method_options=options), backend="torch"
+        )
