@@ -46,19 +46,26 @@ def main() -> None:
     from pickpoint.eval.experiments import table_metrics
     from pickpoint.eval.instances import Instances
     from pickpoint.models import PickpointYOLO
-    from pickpoint.pipeline import HarvestPerception
+    from pickpoint.pipeline import HarvestPerception, PerceptionConfig
     from pickpoint.pipeline.evaluate import score_results, synth_ground_truth
     from pickpoint.rgbd import fuse_rgbd, to_network_order
 
     weights = Path(args.weights)
     gen = SceneGenerator(seed=args.heldout_seed)
     perceive = HarvestPerception(str(weights))
-    results, gts, preds_all = [], [], []
+    look = perceive.method.second_look if perceive.method.name == "starbl" else None
+    # the detector alone (no second look), at PerceptionConfig.conf, for comparison
+    alone = HarvestPerception(
+        str(weights), config=PerceptionConfig(method_options={"second_look": False})
+    ) if look is not None else None  # fmt: skip
+    results, gts, preds_all, results_alone = [], [], [], []
     t0 = time.perf_counter()
     for i in range(args.frames):
         synth = gen.frame(i)
         frame = synth.rgbd_frame()
         results.append(perceive(frame))
+        if alone is not None:
+            results_alone.append(alone(frame))
         gts.append(synth_ground_truth(synth))
         res = perceive.model.predict(to_network_order(fuse_rgbd(frame)), imgsz=perceive.imgsz,
                                      conf=0.001, verbose=False)[0]  # fmt: skip
@@ -67,6 +74,12 @@ def main() -> None:
     score = score_results(results, gts)
     table, _ = table_metrics(preds_all, gts, PickpointYOLO(str(weights)))
     n_gt = sum(int((g.classes == 0).sum()) for g in gts)
+    n_vis = sum(int(g.keypoint_visible[:, 0].sum()) for g in gts)
+
+    def pck10(sc) -> float:  # share of the labelled visible picking points found within 10 px
+        return float((sc.error_px <= 10).sum() / max(n_vis, 1))
+
+    score_alone = score_results(results_alone, gts) if alone is not None else None
     m = {
         "heldout_seed": args.heldout_seed,
         "frames": args.frames,
@@ -77,6 +90,25 @@ def main() -> None:
         "all_recall": score.recall,
         "median_px": score.median_px,
         "median_mm": score.median_mm,
+        "pipeline_pck10": pck10(score),
+        "second_look": None
+        if look is None
+        else {
+            "min_score": look.min_score,
+            "classify": look.classify,
+            "trained_on": look.trained_on,
+            "window": look.window,
+        },
+        "detector_alone": None
+        if score_alone is None
+        else {
+            "conf": PerceptionConfig().conf,
+            "pickable_precision": score_alone.pickable_precision,
+            "pickable_recall": score_alone.pickable_recall,
+            "median_px": score_alone.median_px,
+            "median_mm": score_alone.median_mm,
+            "pck10": pck10(score_alone),
+        },
         "p90_mm": float(np.percentile(score.error_mm, 90)) if score.error_mm.size else None,
         "points_3d": int(score.error_mm.size),
         **table,
@@ -104,7 +136,7 @@ arguments (from the run's `args.yaml`):
 ```
 </details>
 
-Last epoch (Ultralytics' own validation on the 70 val frames): box mAP50
+Last epoch of the last detector stage (Ultralytics' own validation on the 70 val frames): box mAP50
 {last.get("metrics/mAP50(B)", "n/a")}, pose mAP50 {last.get("metrics/mAP50(P)", "n/a")}."""
     old_card = Path(args.out).read_text() if Path(args.out).is_file() else ""
     if not (run / "args.yaml").is_file() and "<details><summary>args.yaml" in old_card:
@@ -115,10 +147,38 @@ Last epoch (Ultralytics' own validation on the 70 val frames): box mAP50
         training = old_card[start:end].strip()
     bar_ok = (score.pickable_precision >= 0.9 and score.pickable_recall >= 0.9
               and score.median_mm <= 10)  # fmt: skip
+    if look is None:
+        op_text = f"conf {PerceptionConfig().conf}"
+        alone_text = ""
+    else:
+        what = (
+            "decides class and score and moves the point"
+            if look.classify
+            else "moves the picking point (class and score stay the detector's)"
+        )
+        op_text = (
+            f"detector candidates at score >= 0.05, then the second look (docs/second-look.md), "
+            f"which {what}, threshold {look.min_score:g} chosen with it"
+        )
+        a = m["detector_alone"]
+        alone_text = f"""
+The same frames with the detector alone (`method_options: {{second_look: false}}`, conf
+{a["conf"]}): pickable precision {a["pickable_precision"]:.3f}, recall {a["pickable_recall"]:.3f},
+median {a["median_px"]:.2f} px / {a["median_mm"]:.2f} mm, PCK@10 {a["pck10"]:.3f}.
+
+### Second look
+
+A {look.window}x{look.window} px crop of the full-resolution input around each candidate's point,
+read by a 0.28 M-parameter network stored in the checkpoint (docs/second-look.md). Trained on
+{look.trained_on}; operating point: {"classify" if look.classify else "points only"},
+threshold {look.min_score:g} (chosen on that set's val split, never on seed {args.heldout_seed}).
+"""
     card = f"""# Model card: `starbl-yolo-synth` (the shipped default)
 
 StarBL-YOLO (seed 000: 4-channel RGB-D YOLOv8n-pose, C2f-Star, coordinate attention, L1
-keypoint loss) trained from scratch on pickpoint's synthetic cherry-tomato scenes. It is a
+keypoint loss) trained from scratch on pickpoint's synthetic cherry-tomato scenes, with a
+second look (beyond the paper, docs/second-look.md) that re-reads each candidate at full
+resolution and moves its picking point. It is a
 demonstration model: it has never seen a real greenhouse. Train on your own data for a robot.
 
 ## Data
@@ -126,7 +186,10 @@ demonstration model: it has never seen a real greenhouse. Train on your own data
   nearest row 0.42-0.78 m, occlusion rate 0.35; full list in the dataset's `synth.yaml`).
 - Training set: `pickpoint synth --out datasets/synth-s0 --n 700 --seed 0 --size 640x480
   --split 8:1:1` (560 train / 70 val / 70 test frames; 1290 pickable and 1263 non-pickable
-  labelled bunches).
+  labelled bunches), for the three detector stages.
+- Second look (docs/second-look.md): its own set, `pickpoint synth --out datasets/synth-s12
+  --n 1500 --seed 12 --size 640x480 --split 8:1:1`; trained on the 1200 train frames, its
+  threshold chosen on the 150 val frames.
 - Held-out evaluation: generator seed {args.heldout_seed}, {args.frames} frames, generated on the
   fly by this script (never written to the training folders).
 
@@ -138,8 +201,8 @@ demonstration model: it has never seen a real greenhouse. Train on your own data
 
 ## Held-out results (seed {args.heldout_seed}, {args.frames} frames, {n_gt} pickable bunches)
 
-Whole pipeline (`HarvestPerception`, conf 0.25, IoU >= 0.5 matching, depth: 10th percentile in a
-9x9 window at the point):
+Whole pipeline as shipped (`HarvestPerception("default")`: {op_text}; IoU >= 0.5 matching;
+depth: 10th percentile in a 9x9 window at the point):
 
 | metric | value | target |
 |---|---|---|
@@ -147,11 +210,13 @@ Whole pipeline (`HarvestPerception`, conf 0.25, IoU >= 0.5 matching, depth: 10th
 | pickable recall | {score.pickable_recall:.3f} | >= 0.9 |
 | picking point, median error | {score.median_px:.2f} px | |
 | picking point 3D, median error | {score.median_mm:.2f} mm (90th pct {m["p90_mm"] or float("nan"):.1f} mm, {score.error_mm.size} points) | <= 10 mm |
+| PCK@10 px (labelled visible picking points found within 10 px) | {m["pipeline_pck10"]:.3f} | reported |
 | all classes precision / recall | {score.precision:.3f} / {score.recall:.3f} | |
 
 Bars met: **{"yes" if bar_ok else "no"}**.
-
-COCO-protocol metrics of the model on the same frames (seed 000 Table 1 columns; PP-mAP with
+{alone_text}
+COCO-protocol metrics of the detector on the same frames (without the second look; seed 000
+Table 1 columns; PP-mAP with
 Ultralytics' sigma 1 for comparability with the paper, see docs/decisions.md):
 
 | P-mAP50 | P-mAP50-95 | NP-mAP50 | NP-mAP50-95 | PP-mAP50 | PP-mAP50-95 | RMSE px | R² | within 40 px |

@@ -1,10 +1,12 @@
 """End to end with the shipped default model on held-out synthetic frames.
 
 The project targets pickable precision and recall >= 0.9 and a median 3D error <= 10 mm. The
-shipped model does not reach them (docs/model-card.md, 100 held-out frames: P 0.83, R 0.79,
-11.6 mm), so the bars below are regression guards just beyond what it reaches on these 30
-frames (P 0.80, R 0.78, 12.7 mm): a regression in the pipeline, the encoder, the depth
-estimate or the weights breaks them.
+shipped model meets the 3D one only (docs/model-card.md, 100 held-out frames: P 0.89, R 0.80,
+4.4 mm), so the bars below are regression guards just beyond what it reaches on these 30
+frames (P 0.81, R 0.74, 5.0 mm; the recall guard went from 0.75 to 0.70 when the shipped
+threshold moved from 0.40 to 0.55, the 3D guard from 14 to 7 mm with the second look): a
+regression in the pipeline, the encoder, the second look, the depth estimate or the weights
+breaks them.
 """
 
 import numpy as np
@@ -17,7 +19,7 @@ from pickpoint.pipeline.evaluate import score_results, synth_ground_truth
 
 # Held-out generator seed (training used seed 0) and the bars on its first frames.
 HELDOUT_SEED, N_FRAMES = 1, 30
-MIN_PRECISION, MIN_RECALL, MAX_MEDIAN_MM = 0.75, 0.75, 14.0
+MIN_PRECISION, MIN_RECALL, MAX_MEDIAN_MM = 0.75, 0.70, 7.0
 
 
 @pytest.fixture(scope="module")

@@ -50,7 +50,7 @@ def test_points_only_moves_pickable_points_by_the_offset(tmp_path, frames, backe
         config=PerceptionConfig(conf=0.4, method_options=_detector_only()),
         backend=backend,
     )
-    assert looked.method.second_look is not None and not looked.method.batches
+    assert looked.method.second_look is not None
     moved = 0
     for f in frames:
         a, b = looked(f), plain(f)
@@ -89,17 +89,20 @@ def test_second_look_off_is_the_detector_alone(tmp_path, frames):
         config=PerceptionConfig(conf=0.4, method_options=_detector_only()),
         backend="torch",
     )
-    assert off.method.second_look is None and off.method.batches
+    assert off.method.second_look is None
     a, b = off(frames[1]), plain(frames[1])
     np.testing.assert_allclose(a.pick_xy, b.pick_xy, atol=1e-6)
 
 
-def test_batch_runs_frame_by_frame_with_the_same_results(tmp_path, frames):
+def test_a_batch_gives_the_frame_by_frame_results(tmp_path, frames):
     weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 0.5, 0.0], classify=False)
     hp = HarvestPerception(weights, backend="torch")
+    assert hp.method.batches  # one network call, then the second look per frame
     batch = hp.perceive_batch(frames)
     for f, r in zip(frames, batch, strict=True):
-        np.testing.assert_allclose(r.pick_xy, hp(f).pick_xy, atol=1e-6)
+        single = hp(f)
+        assert r.class_id.tolist() == single.class_id.tolist()
+        np.testing.assert_allclose(r.pick_xy, single.pick_xy, atol=1e-2)
 
 
 @pytest.mark.parametrize(

@@ -288,7 +288,9 @@ def fit_second_look(
     f1 = {k: max(r["F1"] for r in rows) for k, (_, rows) in sweeps.items()}
     classify = f1["classify"] > f1["points"]
     chosen = sweeps["classify" if classify else "points"][0]
-    trained_on = f"{data_yaml}:{train_split} ({len(splits[train_split])} images)"
+    where = Path(data_yaml)  # the set's folder and split, not this machine's path
+    n_train = len(splits[train_split])
+    trained_on = f"{where.parent.name}/{where.name}:{train_split} ({n_train} images)"
     state = make_state(net, channels, window, chosen, classify, trained_on)
     attach_second_look(detector_path, out, state)
     report = {

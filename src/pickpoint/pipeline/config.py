@@ -27,8 +27,10 @@ class PerceptionConfig:
         imgsz: network input size; ``None`` takes the size the checkpoint was trained at
             (640 for a model without training arguments).
         conf, iou: detection confidence and NMS IoU thresholds (Ultralytics ``predict``).
-            ``conf`` 0.4 is the shipped model's operating point, chosen for the best F1 of
-            pickable bunches on a calibration set (generator seed 3; docs/model-card.md).
+            ``conf`` 0.4 was chosen for the best F1 of pickable bunches of the shipped
+            StarBL-YOLO detector on a calibration set (generator seed 3). A checkpoint with a
+            second look (the shipped one, docs/second-look.md) carries its own threshold,
+            which replaces ``conf`` while the second look runs.
         keypoint_conf: picking points with lower keypoint confidence are reported as missing.
         depth_percentile: percentile of the valid depths in the window around the picking
             point (seed 002 §2.2.4 takes a CDF percentile; the low default finds the stem in

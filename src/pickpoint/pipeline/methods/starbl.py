@@ -118,16 +118,24 @@ class StarBL(Method):
 
     @property
     def batches(self) -> bool:
-        """Frames run in batches only without a second look (it reads each frame)."""
-        return self.second_look is None
+        """Frames run in batches, with or without a second look: the network call is batched,
+        the second look then reads each frame's candidates in :meth:`postprocess`."""
+        return True
+
+    def _detector_kwargs(self) -> dict[str, Any]:
+        cfg = self.config
+        conf = cfg.conf if self.second_look is None else self.options.candidate_conf
+        return {"conf": conf, "iou": cfg.iou, "device": cfg.device, "verbose": False}
 
     def predict(self, model: Any, x: np.ndarray, imgsz: int) -> Any:
+        res = model.predict(x, imgsz=imgsz, **self._detector_kwargs())[0]
+        return res if self.second_look is None else _Looked(res, x)
+
+    def predict_batch(self, model: Any, xs: list[np.ndarray], imgsz: int) -> list[Any]:
+        res = list(model.predict(xs, imgsz=imgsz, **self._detector_kwargs()))
         if self.second_look is None:
-            return super().predict(model, x, imgsz)
-        cfg = self.config
-        res = model.predict(x, imgsz=imgsz, conf=self.options.candidate_conf, iou=cfg.iou,
-                            device=cfg.device, verbose=False)[0]  # fmt: skip
-        return _Looked(res, x)
+            return res
+        return [_Looked(r, x) for r, x in zip(res, xs, strict=True)]
 
     def postprocess(self, pred: Any) -> MethodOutput:
         if isinstance(pred, _Looked):
