@@ -119,3 +119,14 @@ def test_bad_options_are_refused(options, message):
         HarvestPerception(
             default_weights(), config=PerceptionConfig(method_options=options), backend="torch"
         )
+
+
+def test_a_second_look_needs_one_pickable_and_one_other_class(tmp_path):
+    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 0.0, 0.0], classify=False)
+    both = PerceptionConfig(pickable_names=("pickable", "non-pickable"))
+    with pytest.raises(ConfigError, match="one pickable and one non-pickable class"):
+        HarvestPerception(weights, config=both, backend="torch")
+    # the detector alone accepts that setting
+    off = PerceptionConfig(pickable_names=both.pickable_names,
+                           method_options={"second_look": False})  # fmt: skip
+    assert HarvestPerception(weights, config=off, backend="torch").method.second_look is None

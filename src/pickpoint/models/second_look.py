@@ -37,7 +37,6 @@ __all__ = [
     "NUM_FEATURES",
     "OFFSET_SCALE_PX",
     "Candidates",
-    "SecondLookNet",
     "build_net",
     "candidate_features",
     "candidates_from_results",
@@ -106,9 +105,9 @@ def crop_windows(image: np.ndarray, centres_xy: np.ndarray, window: int) -> np.n
     for i, (x, y) in enumerate(c):
         if not (np.isfinite(x) and np.isfinite(y)):
             continue
-        x0 = int(np.clip(np.floor(x), -window, w + window)) - half + window
-        y0 = int(np.clip(np.floor(y), -window, h + window)) - half + window
-        x0, y0 = int(np.clip(x0, 0, w + window)), int(np.clip(y0, 0, h + window))
+        # window start in the padded image, kept inside it (far-off centres: an empty crop)
+        x0 = int(np.clip(np.floor(x) - half + window, 0, w + window))
+        y0 = int(np.clip(np.floor(y) - half + window, 0, h + window))
         out[i] = pad[y0 : y0 + window, x0 : x0 + window].transpose(2, 0, 1) / np.float32(255.0)
     return out
 
@@ -157,9 +156,6 @@ def build_net(in_channels: int, window: int):
             return self.head(torch.cat([z, feats], 1))
 
     return SecondLookNet()
-
-
-SecondLookNet = build_net  # the class is built per input size; the factory is the public name
 
 
 def read_state(ckpt: Any, source: str = "checkpoint") -> dict[str, Any] | None:

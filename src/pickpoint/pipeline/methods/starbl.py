@@ -96,6 +96,7 @@ class StarBL(Method):
         )
         #: the checkpoint's :class:`~pickpoint.models.second_look_runtime.SecondLook`, or None
         self.second_look = None
+        self._look_ids: tuple[int, int] = (0, 1)  # (pickable, non-pickable), set with it
 
     def check_model(self, model: Any, model_name: str) -> None:
         """Refuse a model without a keypoint head; load the checkpoint's second look (on the
@@ -111,9 +112,14 @@ class StarBL(Method):
         state = read_state(getattr(model, "ckpt", None), model_name)
         if state is None:
             return
+        if len(self.pickable_ids) != 1 or len(self.names) != 2:
+            raise ConfigError("the second look decides between one pickable and one "
+                              f"non-pickable class; the model has {self.names}")  # fmt: skip
         from pickpoint.models.second_look_runtime import SecondLook
         from pickpoint.pipeline.backends import backend_of
 
+        pick_id = self.pickable_ids[0]
+        self._look_ids = (pick_id, next(k for k in self.names if k != pick_id))
         self.second_look = SecondLook(state, backend_of(model), model_name)
 
     @property
@@ -166,11 +172,7 @@ class StarBL(Method):
         cand = candidates_from_results(pred.results)
         if len(cand) == 0:
             return MethodOutput.empty(1)
-        if len(self.pickable_ids) != 1 or len(self.names) != 2:
-            raise ConfigError("the second look decides between one pickable and one "
-                              f"non-pickable class; the model has {self.names}")  # fmt: skip
-        pick_id = self.pickable_ids[0]
-        other = next(k for k in self.names if k != pick_id)
+        pick_id, other = self._look_ids
         keep, cls, score, pts = decide(
             cand, look(pred.image, cand), look.min_score if o.min_score is None else o.min_score,
             o.nms_iou, o.refine_point, look.classify if o.classify is None else o.classify,
