@@ -219,3 +219,24 @@ def test_an_operating_point_is_stored_in_both_networks_and_read_back(tmp_path):
         assert net.yaml["method_options"] == {"min_conf": 0.15, "inset": 0.8}
     with pytest.raises(CheckpointError):
         store_method_options(tmp_path / "missing.pt", tmp_path / "x.pt", "tmppd", {})
+
+
+def test_trained_imgsz_reads_the_training_arguments():
+    from types import SimpleNamespace
+
+    from pickpoint.models.checkpoints import trained_imgsz
+
+    assert trained_imgsz(SimpleNamespace(ckpt={"train_args": {"imgsz": 256}})) == 256
+    assert trained_imgsz(SimpleNamespace(ckpt={"train_args": {"imgsz": [192, 256]}})) == 192
+    assert trained_imgsz(SimpleNamespace(ckpt={"train_args": {"imgsz": None}})) == 640
+    assert trained_imgsz(SimpleNamespace(ckpt=None), default=320) == 320
+    assert trained_imgsz(object()) == 640
+    assert trained_imgsz(_shipped_model()) == 256
+
+
+def _shipped_model():
+    """The shipped StarBL-YOLO as Ultralytics loads it (trained at 256 px)."""
+    from pickpoint.models import PickpointYOLO
+    from pickpoint.pipeline.weights import default_weights
+
+    return PickpointYOLO(str(default_weights()))

@@ -262,11 +262,11 @@ def fit_second_look(
 
     from pickpoint.eval.dataset import load_split
     from pickpoint.models import PickpointYOLO
+    from pickpoint.models.checkpoints import trained_imgsz
     from pickpoint.models.second_look_runtime import attach_second_look, make_state
 
     det = PickpointYOLO(detector_path)
-    args = (getattr(det, "ckpt", None) or {}).get("train_args", {})
-    size = imgsz or int(np.atleast_1d(args.get("imgsz", 640))[0])
+    size = imgsz or trained_imgsz(det)
     channels = int(det.model.yaml.get("channels", 3))
     splits = {}
     for name in (train_split, calib_split):

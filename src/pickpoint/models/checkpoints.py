@@ -48,6 +48,7 @@ __all__ = [
     "load_checkpoint_dict",
     "make_restricted_loader",
     "store_method_options",
+    "trained_imgsz",
     "trust_checkpoints",
     "unsafe_globals",
 ]
@@ -241,3 +242,12 @@ def with_trust(handler: Callable[[Any], int]) -> Callable[[Any], int]:
         return handler(args)
 
     return run
+
+
+def trained_imgsz(model: Any, default: int = 640) -> int:
+    """The input size a loaded Ultralytics model (or a wrapper with its ``ckpt``) was trained
+    at: the checkpoint's ``train_args['imgsz']`` (first entry of a list), else ``default``."""
+    ckpt = getattr(model, "ckpt", None) or {}
+    args = ckpt.get("train_args") if isinstance(ckpt, dict) else None
+    size = (args.get("imgsz") if isinstance(args, dict) else None) or default
+    return int(size[0] if isinstance(size, list | tuple) else size)

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from pickpoint.errors import CalibrationError, ConfigError, PickpointError, ShapeError
+from pickpoint.models.checkpoints import trained_imgsz
 from pickpoint.pipeline.backends import backend_of, wrap_model
 from pickpoint.pipeline.config import PerceptionConfig
 from pickpoint.pipeline.methods import (
@@ -92,13 +93,6 @@ def _load_model(
     return model, Path(str(name)).stem
 
 
-def _train_imgsz(model: Any) -> int:
-    ckpt = getattr(model, "ckpt", None) or {}
-    args = ckpt.get("train_args", {}) if isinstance(ckpt, dict) else {}
-    size = args.get("imgsz", 640) if isinstance(args, dict) else 640
-    return int(size[0] if isinstance(size, list | tuple) else size)
-
-
 class HarvestPerception:
     """The per-frame perception call of a harvesting robot.
 
@@ -166,7 +160,7 @@ class HarvestPerception:
         self.pickable_ids = self.method.pickable_ids
         self.point_names = tuple(self.method.point_names)
         self._primary = self.point_names.index(self.method.primary_point)
-        self.imgsz = self.config.imgsz or _train_imgsz(self.model)
+        self.imgsz = self.config.imgsz or trained_imgsz(self.model)
         self.rig = rig
         # A scaled, mirrored, non-finite or millimetre hand-eye result would silently move
         # every target in the base frame: refuse it (docs/trust.md).

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from pickpoint.errors import ConfigError, ShapeError
+from pickpoint.models.checkpoints import trained_imgsz
 from pickpoint.pipeline.backends import onnx_ops
 from pickpoint.pipeline.backends.onnx_export import export_onnx
 
@@ -170,9 +171,7 @@ class OnnxYOLO:
         self.ckpt = getattr(model, "ckpt", None) or {}
         self.ckpt_path = model.ckpt_path
         self.model_name = getattr(model, "model_name", None) or self.ckpt_path
-        args = self.ckpt.get("train_args", {}) if isinstance(self.ckpt, dict) else {}
-        size = imgsz or (args.get("imgsz") if isinstance(args, dict) else None) or 640
-        self.imgsz = int(size[0] if isinstance(size, list | tuple) else size)
+        self.imgsz = int(imgsz) if imgsz else trained_imgsz(self)
         stride = getattr(self.model, "stride", 32)
         self.stride = (
             int(max(np.asarray(stride, dtype=float).reshape(-1))) if stride is not None else 32
