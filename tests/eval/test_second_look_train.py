@@ -13,6 +13,7 @@ from pickpoint.eval.instances import Instances
 from pickpoint.eval.second_look_train import (
     FrameCandidates,
     choose_min_score,
+    class_ids,
     label_candidates,
     outputs_of,
     train,
@@ -42,6 +43,29 @@ def test_label_candidates_hand_built():
     assert np.isnan(offset[1:]).all()  # no visible pickable point behind the others
 
 
+def _swapped(inst):
+    """The same instances with class ids 0 and 1 exchanged (a data set listing 'non-pickable'
+    first)."""
+    return Instances(inst.boxes, 1 - inst.classes, inst.scores, inst.keypoints, inst.visible)
+
+
+def test_label_candidates_follow_the_pickable_id_not_class_0():
+    label, offset = label_candidates(_cands(), _swapped(_gt()), pickable_id=1)
+    assert label.tolist() == [0, 1, 2]  # the network's order: pickable, non-pickable, none
+    np.testing.assert_allclose(offset[0], [3, -4])
+    label, _ = label_candidates(_cands(), _swapped(_gt()))  # class 0 taken as pickable: wrong
+    assert label.tolist() == [1, 0, 2]
+
+
+def test_class_ids_from_names_and_refusals():
+    assert class_ids({0: "non-pickable", 1: "pickable"}, "d.yaml") == (1, 0)
+    assert class_ids({0: "pickable", 1: "other"}, "d.yaml") == (0, 1)
+    with pytest.raises(ConfigError, match=r"d.yaml: .*two classes.*'pickable'.*\{0: 'ripe'"):
+        class_ids({0: "ripe", 1: "unripe"}, "d.yaml")
+    with pytest.raises(ConfigError, match="two classes"):
+        class_ids({0: "pickable", 1: "non-pickable", 2: "leaf"}, "d.yaml")
+
+
 def _frame(crops=None):
     cand = _cands()
     label, offset = label_candidates(cand, _gt())
@@ -64,6 +88,20 @@ def test_choose_min_score_hand_computed():
     _, rows = choose_min_score([out], [fr], classify=False, thresholds=(0.5, 0.7))
     by = {r["min_score"]: r for r in rows}
     assert by[0.5]["P"] == 0.5 and by[0.7]["P"] == 1.0
+
+
+def test_choose_min_score_same_answer_with_swapped_class_ids():
+    logits = np.log(np.array([[0.88, 0.06, 0.06], [0.6, 0.2, 0.2], [0.1, 0.1, 0.8]]))
+    out = np.concatenate([logits, [[3 / 16, -4 / 16], [0, 0], [0, 0]]], 1).astype(np.float32)
+    fr = _frame()
+    cand = _cands()
+    swapped_cand = Candidates(cand.xyxy, 1 - cand.cls, cand.conf, cand.point, cand.point_conf)
+    label, offset = label_candidates(swapped_cand, _swapped(_gt()), pickable_id=1)
+    fr2 = FrameCandidates(swapped_cand, fr.crops, fr.feats, label, offset, _swapped(_gt()))
+    for classify in (True, False):
+        a = choose_min_score([out], [fr], classify=classify, thresholds=(0.5, 0.7))
+        b = choose_min_score([out], [fr2], classify=classify, thresholds=(0.5, 0.7), ids=(1, 0))
+        assert a == b
 
 
 def test_train_learns_a_separable_rule():

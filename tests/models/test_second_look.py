@@ -41,6 +41,16 @@ def test_crop_windows_places_pixels_and_zero_pads():
     assert (crops[3] == 0).all()  # no point: an empty crop
 
 
+def test_crop_windows_unscaled_keeps_the_uint8_values():
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 256, (30, 40, 4), np.uint8)
+    centres = np.array([[5.0, 5.0], [20.3, 14.9], [39.0, 29.0]])
+    raw = crop_windows(img, centres, 16, scale=False)
+    assert raw.dtype == np.uint8
+    np.testing.assert_array_equal(raw[1, :, 0, 0], img[6, 12])  # window starts at (12, 6)
+    np.testing.assert_allclose(crop_windows(img, centres, 16), raw / 255.0, rtol=0, atol=1e-7)
+
+
 def test_crop_windows_refuses_non_uint8():
     with pytest.raises(ShapeError, match="uint8"):
         crop_windows(np.zeros((4, 4, 3), np.float32), np.zeros((1, 2)), 4)
@@ -50,6 +60,8 @@ def test_candidate_features_hand_values():
     c = _cand([[10, 20, 50, 100]], [0], [0.7], [[30, 40]], [0.9])
     f = candidate_features(c, (200, 100))
     np.testing.assert_allclose(f[0], [0.7, 1.0, 0.9, 0.4, 0.4, 0.5, 0.25], rtol=1e-6)
+    # a model whose pickable class is 1: the flag follows the id
+    assert candidate_features(c, (200, 100), pickable_id=1)[0, 1] == 0.0
 
 
 def _outputs(logits, offsets):

@@ -130,3 +130,14 @@ def test_a_second_look_needs_one_pickable_and_one_other_class(tmp_path):
     off = PerceptionConfig(pickable_names=both.pickable_names,
                            method_options={"second_look": False})  # fmt: skip
     assert HarvestPerception(weights, config=off, backend="torch").method.second_look is None
+
+
+def test_the_second_look_reads_the_models_own_pickable_id(tmp_path):
+    # naming the other class pickable makes id 1 the pickable one: the candidates' "is
+    # pickable" feature and the class mapping follow that id, not class 0
+    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 0.0, 0.0], classify=False)
+    default = HarvestPerception(weights, backend="torch").method
+    assert default.second_look.pickable_id == 0 and default._look_ids == (0, 1)
+    flipped = PerceptionConfig(pickable_names=("non-pickable",))
+    method = HarvestPerception(weights, config=flipped, backend="torch").method
+    assert method.second_look.pickable_id == 1 and method._look_ids == (1, 0)

@@ -2,7 +2,8 @@
 
 1. :func:`collect`: the detector runs on every image of a labelled split at a low score gate
    (``candidate_conf``); each candidate is labelled by the ground-truth bunch it overlaps
-   (IoU >= 0.5: its class, pickable 0 / non-pickable 1; none: 2, no bunch) and, for a pickable
+   (IoU >= 0.5: ``PICKABLE`` or ``NON_PICKABLE`` by that bunch's class, whichever id the data
+   gives the pickable class; none: ``NO_BUNCH``) and, for a pickable
    bunch with a visible picking point, the offset from the predicted to the labelled point.
    Crops (window + 2 x jitter pixels) are kept as uint8.
 2. :func:`train`: AdamW with a cosine schedule; cross-entropy on the three classes and a
@@ -28,7 +29,10 @@ from pickpoint.eval.dataset import SplitData
 from pickpoint.eval.instances import Instances
 from pickpoint.eval.matching import box_iou, detection_counts
 from pickpoint.models.second_look import (
+    NO_BUNCH,
+    NON_PICKABLE,
     OFFSET_SCALE_PX,
+    PICKABLE,
     Candidates,
     candidate_features,
     candidates_from_results,
@@ -36,9 +40,10 @@ from pickpoint.models.second_look import (
     decide,
 )
 
-__all__ = ["FrameCandidates", "collect", "train", "choose_min_score", "outputs_of"]
+__all__ = [
+    "FrameCandidates", "class_ids", "collect", "train", "choose_min_score", "outputs_of",
+]  # fmt: skip
 
-NO_BUNCH = 2
 THRESHOLDS = tuple(round(0.25 + 0.05 * k, 2) for k in range(12))  # 0.25 .. 0.80
 
 
@@ -49,7 +54,8 @@ class FrameCandidates:
     Attributes:
         cand: the detector's :class:`Candidates`. crops: (N, C, S, S) uint8 with
             S = window + 2 * jitter, centred on the candidates' points. feats: (N, 7) float32.
-        label: (N,) int64 0 pickable / 1 non-pickable / 2 no bunch. offset: (N, 2) float32
+        label: (N,) int64 ``PICKABLE`` / ``NON_PICKABLE`` / ``NO_BUNCH`` (the network's
+            class order, not the data's ids). offset: (N, 2) float32
             labelled minus predicted point, pixels; NaN where there is no labelled point.
         gt: the image's ground truth.
     """
@@ -62,8 +68,19 @@ class FrameCandidates:
     gt: Instances
 
 
-def label_candidates(cand: Candidates, gt: Instances, iou: float = 0.5):
-    """(labels (N,), offsets (N, 2)) of candidates against one image's ground truth."""
+def class_ids(names: dict[int, str], source: str, pickable_name: str = "pickable"):
+    """(pickable id, other id) of a two-class data set whose pickable class is named
+    ``pickable_name``; refused with the set's class names otherwise."""
+    pick = [k for k, v in names.items() if v == pickable_name]
+    if len(names) != 2 or len(pick) != 1:
+        raise ConfigError(f"{source}: the second look needs two classes, one of them named "
+                          f"{pickable_name!r}; the data has {names}")  # fmt: skip
+    return pick[0], next(k for k in names if k != pick[0])
+
+
+def label_candidates(cand: Candidates, gt: Instances, iou: float = 0.5, pickable_id: int = 0):
+    """(labels (N,), offsets (N, 2)) of candidates against one image's ground truth, whose
+    pickable class is ``pickable_id`` (any other class: ``NON_PICKABLE``)."""
     n = len(cand)
     label = np.full(n, NO_BUNCH, np.int64)
     offset = np.full((n, 2), np.nan, np.float32)
@@ -72,9 +89,10 @@ def label_candidates(cand: Candidates, gt: Instances, iou: float = 0.5):
     ious = box_iou(cand.xyxy.astype(np.float64), gt.boxes)
     best = ious.argmax(1)
     hit = ious[np.arange(n), best] >= iou
-    label[hit] = gt.classes[best[hit]]
+    is_pick = gt.classes[best] == pickable_id
+    label[hit] = np.where(is_pick[hit], PICKABLE, NON_PICKABLE)
     if gt.keypoints is not None and gt.visible is not None:
-        ok = hit & (gt.classes[best] == 0) & gt.visible[best, 0]
+        ok = hit & is_pick & gt.visible[best, 0]
         offset[ok] = gt.keypoints[best[ok], 0] - cand.point[ok]
     return label, offset
 
@@ -89,19 +107,20 @@ def collect(
     iou: float = 0.7,
     channels: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    pickable_id: int = 0,
 ) -> list[FrameCandidates]:
-    """The labelled candidates of every image of ``split`` (step 1 of the module docstring)."""
+    """The labelled candidates of every image of ``split`` (step 1 of the module docstring);
+    ``pickable_id`` is the split's pickable class."""
     out = []
     for i in range(len(split.images)):
         img = split.read(i, channels)
         pred = detector.predict(img, imgsz=imgsz, conf=candidate_conf, iou=iou, verbose=False)[0]
         cand = candidates_from_results(pred)
         gt = split.ground_truth[i]
-        label, offset = label_candidates(cand, gt)
-        crops = crop_windows(img, cand.point, window + 2 * jitter)
-        crops8 = np.rint(crops * 255.0).astype(np.uint8)
-        out.append(FrameCandidates(cand, crops8, candidate_features(cand, img.shape[:2]),
-                                   label, offset, gt))  # fmt: skip
+        label, offset = label_candidates(cand, gt, pickable_id=pickable_id)
+        crops = crop_windows(img, cand.point, window + 2 * jitter, scale=False)
+        feats = candidate_features(cand, img.shape[:2], pickable_id)
+        out.append(FrameCandidates(cand, crops, feats, label, offset, gt))
         if progress:
             progress(i + 1, len(split.images))
     return out
@@ -134,7 +153,7 @@ def train(
     crops, feats, label, offset = _stack(frames)
     if len(label) == 0:
         raise ConfigError("second look: the detector gave no candidates on the training split")
-    if not (label == 0).any():
+    if not (label == PICKABLE).any():
         raise ConfigError("second look: no candidate overlaps a pickable bunch in the training "
                           "split (check its labels and the detector)")  # fmt: skip
     torch.manual_seed(seed)
@@ -193,9 +212,15 @@ def outputs_of(net, frames: Sequence[FrameCandidates], window: int, jitter: int 
 
 
 def _instances(
-    cand: Candidates, out: np.ndarray, min_score: float, nms_iou: float, classify: bool
+    cand: Candidates,
+    out: np.ndarray,
+    min_score: float,
+    nms_iou: float,
+    classify: bool,
+    ids: tuple[int, int],
 ) -> Instances:
-    keep, cls, score, pts = decide(cand, out, min_score, nms_iou, classify=classify)
+    keep, cls, score, pts = decide(cand, out, min_score, nms_iou, classify=classify,
+                                   pickable_id=ids[0], non_pickable_id=ids[1])  # fmt: skip
     return Instances(cand.xyxy[keep].astype(np.float64), cls, score.astype(np.float64),
                      pts[:, None].astype(np.float64), np.ones((len(keep), 1), bool))  # fmt: skip
 
@@ -206,26 +231,27 @@ def choose_min_score(
     classify: bool = True,
     nms_iou: float = 0.6,
     thresholds: Sequence[float] = THRESHOLDS,
+    ids: tuple[int, int] = (0, 1),
 ) -> tuple[float, list[dict[str, float]]]:
     """The threshold with the best pickable F1 (IoU >= 0.5) and the sweep, one row per
     threshold: ``min_score``, ``P``, ``R``, ``F1``, ``median_px`` (matched pickable points,
     refined). ``classify`` as in :func:`~pickpoint.models.second_look.decide` (without it the
-    threshold is on the detector's score)."""
+    threshold is on the detector's score). ``ids``: the data's (pickable, other) class ids."""
     from pickpoint.eval.matching import match_instances
 
     gts = [f.gt for f in frames]
     rows = []
     for t in thresholds:
         preds = [
-            _instances(f.cand, o, t, nms_iou, classify)
+            _instances(f.cand, o, t, nms_iou, classify, ids)
             for f, o in zip(frames, outputs, strict=True)
         ]
-        c = detection_counts(preds, gts, conf=0.0, class_ids=[0])
+        c = detection_counts(preds, gts, conf=0.0, class_ids=[ids[0]])
         errs = []
         for p, g in zip(preds, gts, strict=True):
             m = match_instances(p, g)
             for i, j in zip(m.pred, m.gt, strict=True):
-                if g.classes[j] == 0 and g.visible is not None and g.visible[j, 0]:
+                if g.classes[j] == ids[0] and g.visible is not None and g.visible[j, 0]:
                     errs.append(float(np.linalg.norm(p.keypoints[i, 0] - g.keypoints[j, 0])))
         f1 = 2 * c.precision * c.recall / max(c.precision + c.recall, 1e-9)
         med = round(float(np.median(errs)), 3) if errs else float("nan")
@@ -247,6 +273,7 @@ def fit_second_look(
     candidate_conf: float = 0.05,
     seed: int = 0,
     log: Callable[[str], None] = print,
+    pickable_name: str = "pickable",
 ) -> dict:
     """Train a second look for ``detector_path`` on ``train_split`` of ``data_yaml``, choose
     its operating point on ``calib_split`` and write detector + second look to ``out``.
@@ -255,7 +282,7 @@ def fit_second_look(
     alone, the second look moving points only, and the second look deciding class and score
     too; the stored ``classify`` is whichever of the last two has the higher pickable F1
     (ties: points only). Returns the report (sweeps, choice, counts) that is also written as
-    JSON beside ``out``.
+    JSON beside ``out``. The data's class named ``pickable_name`` is the pickable one.
     """
     import json
     from pathlib import Path
@@ -273,17 +300,18 @@ def fit_second_look(
         split = load_split(data_yaml, name)
         if not split.images:
             raise ConfigError(f"{data_yaml}: split {name!r} has no images")
+        ids = class_ids(split.names, str(data_yaml), pickable_name)
         log(f"second look: detector candidates on {len(split.images)} {name} images")
         splits[name] = collect(det, split, size, window, candidate_conf=candidate_conf,
-                               channels=channels)  # fmt: skip
+                               channels=channels, pickable_id=ids[0])  # fmt: skip
     net = train(splits[train_split], window, epochs=epochs, seed=seed, log=log)
     calib = splits[calib_split]
     outputs = outputs_of(net, calib, window)
     zero = [np.zeros_like(o) for o in outputs]  # no offsets: the detector's own points
     sweeps = {
-        "detector": choose_min_score(zero, calib, classify=False),
-        "points": choose_min_score(outputs, calib, classify=False),
-        "classify": choose_min_score(outputs, calib, classify=True),
+        "detector": choose_min_score(zero, calib, classify=False, ids=ids),
+        "points": choose_min_score(outputs, calib, classify=False, ids=ids),
+        "classify": choose_min_score(outputs, calib, classify=True, ids=ids),
     }
     f1 = {k: max(r["F1"] for r in rows) for k, (_, rows) in sweeps.items()}
     classify = f1["classify"] > f1["points"]

@@ -34,8 +34,11 @@ from pickpoint.errors import CheckpointError, ShapeError
 
 __all__ = [
     "CHECKPOINT_KEY",
+    "NON_PICKABLE",
+    "NO_BUNCH",
     "NUM_FEATURES",
     "OFFSET_SCALE_PX",
+    "PICKABLE",
     "Candidates",
     "build_net",
     "candidate_features",
@@ -47,6 +50,10 @@ __all__ = [
 
 #: Key of the second look inside a checkpoint dict.
 CHECKPOINT_KEY = "pickpoint_second_look"
+#: The network's class logits, in this order, whatever the detector's class ids are: the
+#: pipeline and the trainer map the model's pickable class to ``PICKABLE`` and its other class
+#: to ``NON_PICKABLE``.
+PICKABLE, NON_PICKABLE, NO_BUNCH = 0, 1, 2
 #: Scalar features per candidate (:func:`candidate_features`).
 NUM_FEATURES = 7
 #: The network predicts offsets in units of this many pixels.
@@ -83,15 +90,18 @@ class Candidates:
         return len(self.xyxy)
 
 
-def crop_windows(image: np.ndarray, centres_xy: np.ndarray, window: int) -> np.ndarray:
-    """(N, C, window, window) float32 crops of ``image`` centred on ``centres_xy``.
+def crop_windows(
+    image: np.ndarray, centres_xy: np.ndarray, window: int, scale: bool = True
+) -> np.ndarray:
+    """(N, C, window, window) crops of ``image`` centred on ``centres_xy``: float32 in [0, 1]
+    (``scale``, the network's input) or the image's own uint8 values (the trainer's store).
 
     Args:
         image: (H, W, C) uint8 network input at full resolution.
         centres_xy: (N, 2) pixels, corner origin; the crop covers pixel columns
             ``floor(x) - window // 2 ... + window - 1`` (same for rows).
         window: crop side in pixels.
-    Returns values in [0, 1], zero where the window leaves the frame.
+    Zero where the window leaves the frame.
     """
     if image.ndim != 3 or image.dtype != np.uint8:
         raise ShapeError(f"crop_windows: expected an (H, W, C) uint8 image, got "
@@ -101,19 +111,21 @@ def crop_windows(image: np.ndarray, centres_xy: np.ndarray, window: int) -> np.n
     half = window // 2
     pad = np.zeros((h + 2 * window, w + 2 * window, ch), np.uint8)
     pad[window : window + h, window : window + w] = image
-    out = np.zeros((len(c), ch, window, window), np.float32)
+    out = np.zeros((len(c), ch, window, window), np.uint8)
     for i, (x, y) in enumerate(c):
         if not (np.isfinite(x) and np.isfinite(y)):
             continue
         # window start in the padded image, kept inside it (far-off centres: an empty crop)
         x0 = int(np.clip(np.floor(x) - half + window, 0, w + window))
         y0 = int(np.clip(np.floor(y) - half + window, 0, h + window))
-        out[i] = pad[y0 : y0 + window, x0 : x0 + window].transpose(2, 0, 1) / np.float32(255.0)
-    return out
+        out[i] = pad[y0 : y0 + window, x0 : x0 + window].transpose(2, 0, 1)
+    return out.astype(np.float32) / np.float32(255.0) if scale else out
 
 
-def candidate_features(cand: Candidates, image_hw: tuple[int, int]) -> np.ndarray:
-    """(N, 7) float32: detector score, detector class is pickable (class 0), keypoint
+def candidate_features(
+    cand: Candidates, image_hw: tuple[int, int], pickable_id: int = 0
+) -> np.ndarray:
+    """(N, 7) float32: detector score, detector class is pickable (``pickable_id``), keypoint
     confidence, box width / image width, box height / image height, and the point's position
     inside its box (0..1 across, 0..1 down; outside the box beyond 0..1)."""
     h, w = image_hw
@@ -122,8 +134,8 @@ def candidate_features(cand: Candidates, image_hw: tuple[int, int]) -> np.ndarra
     bh = np.maximum(b[:, 3] - b[:, 1], 1.0)
     px = np.nan_to_num((cand.point[:, 0] - b[:, 0]) / bw, nan=0.5)
     py = np.nan_to_num((cand.point[:, 1] - b[:, 1]) / bh, nan=0.0)
-    f = np.stack([cand.conf, cand.cls == 0, np.nan_to_num(cand.point_conf), bw / w, bh / h,
-                  px, py], axis=1)  # fmt: skip
+    f = np.stack([cand.conf, cand.cls == pickable_id, np.nan_to_num(cand.point_conf),
+                  bw / w, bh / h, px, py], axis=1)  # fmt: skip
     return f.astype(np.float32)
 
 
@@ -211,8 +223,8 @@ def decide(
         return empty, empty, np.zeros(0, np.float32), np.zeros((0, 2), np.float32)
     if classify:
         prob = softmax(outputs[:, :3].astype(np.float64))
-        is_pick = prob[:, 0] >= prob[:, 1]
-        score = np.where(is_pick, prob[:, 0], prob[:, 1]).astype(np.float32)
+        is_pick = prob[:, PICKABLE] >= prob[:, NON_PICKABLE]
+        score = np.where(is_pick, prob[:, PICKABLE], prob[:, NON_PICKABLE]).astype(np.float32)
         cls_all = np.where(is_pick, pickable_id, non_pickable_id).astype(np.int64)
         b = cand.xyxy.astype(np.float64)
         xywh = np.stack([b[:, 0], b[:, 1], b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]], 1)

@@ -51,9 +51,13 @@ class SecondLook:
         state: the checkpoint's second-look dict (:func:`make_state`).
         backend: ``"torch"`` or ``"onnx"``.
         source: the checkpoint's name, for errors.
+        pickable_id: the detector's pickable class id (one of the candidates' features).
     """
 
-    def __init__(self, state: dict[str, Any], backend: str = "torch", source: str = "") -> None:
+    def __init__(
+        self, state: dict[str, Any], backend: str = "torch", source: str = "", pickable_id: int = 0
+    ) -> None:
+        self.pickable_id = int(pickable_id)
         self.window = int(state["window"])
         self.channels = int(state["channels"])
         self.min_score = float(state["min_score"])
@@ -96,7 +100,7 @@ class SecondLook:
         if len(cand) == 0:
             return np.zeros((0, 5), np.float32)
         crops = crop_windows(image, cand.point, self.window)
-        feats = candidate_features(cand, image.shape[:2])
+        feats = candidate_features(cand, image.shape[:2], self.pickable_id)
         if self._session is not None:
             return self._session.run(None, {"crops": crops, "features": feats})[0]
         import torch

@@ -120,7 +120,7 @@ class StarBL(Method):
 
         pick_id = self.pickable_ids[0]
         self._look_ids = (pick_id, next(k for k in self.names if k != pick_id))
-        self.second_look = SecondLook(state, backend_of(model), model_name)
+        self.second_look = SecondLook(state, backend_of(model), model_name, pick_id)
 
     @property
     def batches(self) -> bool:
