@@ -95,7 +95,7 @@ def main() -> None:
         if look is None
         else {
             "min_score": look.min_score,
-            "classify": look.classify,
+            "decision": look.decision,
             "trained_on": look.trained_on,
             "window": look.window,
         },
@@ -120,11 +120,21 @@ def main() -> None:
     Path(args.json).write_text(json.dumps(m, indent=2))
 
     run = ROOT / args.train_run
-    train_args = (run / "args.yaml").read_text() if (run / "args.yaml").is_file() else "(n/a)"
     last = {}
-    if (run / "results.csv").is_file():
-        rows = list(csv.DictReader(open(run / "results.csv")))
-        last = {k.strip(): v for k, v in rows[-1].items()} if rows else {}
+    if (run / "args.yaml").is_file():
+        train_args = (run / "args.yaml").read_text()
+        if (run / "results.csv").is_file():
+            rows = list(csv.DictReader(open(run / "results.csv")))
+            last = {k.strip(): v for k, v in rows[-1].items()} if rows else {}
+    else:  # the run folder is gone: the checkpoint keeps its arguments and its last epoch
+        import yaml
+
+        from pickpoint.models.checkpoints import load_checkpoint_dict
+
+        ckpt = load_checkpoint_dict(weights)
+        train_args = yaml.safe_dump(ckpt.get("train_args") or {}, sort_keys=False) or "(n/a)"
+        results = ckpt.get("train_results") or {}
+        last = {k: (v[-1] if isinstance(v, list) and v else v) for k, v in results.items()}
     cpu = machine_description()
     training = f"""Machine: {cpu}, CPU only (no GPU was available to this project). Ultralytics training
 arguments (from the run's `args.yaml`):
@@ -151,11 +161,12 @@ Last epoch of the last detector stage (Ultralytics' own validation on the 70 val
         op_text = f"conf {PerceptionConfig().conf}"
         alone_text = ""
     else:
-        what = (
-            "decides class and score and moves the point"
-            if look.classify
-            else "moves the picking point (class and score stay the detector's)"
-        )
+        what = {
+            "classify": "decides class and score and moves the point",
+            "points": "moves the picking point (class and score stay the detector's)",
+            "merge": "merges the candidates of one bunch into one target (summed class scores, "
+            "its own class) and moves the point",
+        }[look.decision]
         op_text = (
             f"detector candidates at score >= 0.05, then the second look (docs/second-look.md), "
             f"which {what}, threshold {look.min_score:g} chosen with it"
@@ -170,7 +181,7 @@ median {a["median_px"]:.2f} px / {a["median_mm"]:.2f} mm, PCK@10 {a["pck10"]:.3f
 
 A {look.window}x{look.window} px crop of the full-resolution input around each candidate's point,
 read by a 0.28 M-parameter network stored in the checkpoint (docs/second-look.md). Trained on
-{look.trained_on}; operating point: {"classify" if look.classify else "points only"},
+{look.trained_on}; operating point: decision `{look.decision}`,
 threshold {look.min_score:g} (chosen on that set's val split, never on seed {args.heldout_seed}).
 """
     card = f"""# Model card: `starbl-yolo-synth` (the shipped default)

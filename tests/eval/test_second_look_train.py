@@ -19,6 +19,7 @@ from pickpoint.eval.second_look_train import (
     train,
 )
 from pickpoint.models.second_look import Candidates
+from pickpoint.pipeline.weights import default_weights
 
 
 def _gt():
@@ -79,13 +80,13 @@ def test_choose_min_score_hand_computed():
     # cand 2 no bunch; offsets move cand 0 onto the label (+3, -4 px = 3/16, -4/16)
     logits = np.log(np.array([[0.88, 0.06, 0.06], [0.6, 0.2, 0.2], [0.1, 0.1, 0.8]]))
     out = np.concatenate([logits, [[3 / 16, -4 / 16], [0, 0], [0, 0]]], 1).astype(np.float32)
-    best, rows = choose_min_score([out], [fr], classify=True, thresholds=(0.5, 0.7))
+    best, rows = choose_min_score([out], [fr], decision="classify", thresholds=(0.5, 0.7))
     by = {r["min_score"]: r for r in rows}
     assert by[0.5]["P"] == 0.5 and by[0.5]["R"] == 1.0  # cand 1 is a false pickable
     assert by[0.7]["P"] == 1.0 and by[0.7]["R"] == 1.0 and best == 0.7
     assert by[0.7]["median_px"] == pytest.approx(0.0, abs=1e-5)
     # points only: the detector's own classes and scores (cand 1 pickable at 0.6)
-    _, rows = choose_min_score([out], [fr], classify=False, thresholds=(0.5, 0.7))
+    _, rows = choose_min_score([out], [fr], decision="points", thresholds=(0.5, 0.7))
     by = {r["min_score"]: r for r in rows}
     assert by[0.5]["P"] == 0.5 and by[0.7]["P"] == 1.0
 
@@ -98,9 +99,9 @@ def test_choose_min_score_same_answer_with_swapped_class_ids():
     swapped_cand = Candidates(cand.xyxy, 1 - cand.cls, cand.conf, cand.point, cand.point_conf)
     label, offset = label_candidates(swapped_cand, _swapped(_gt()), pickable_id=1)
     fr2 = FrameCandidates(swapped_cand, fr.crops, fr.feats, label, offset, _swapped(_gt()))
-    for classify in (True, False):
-        a = choose_min_score([out], [fr], classify=classify, thresholds=(0.5, 0.7))
-        b = choose_min_score([out], [fr2], classify=classify, thresholds=(0.5, 0.7), ids=(1, 0))
+    for d in ("classify", "points", "merge"):
+        a = choose_min_score([out], [fr], decision=d, thresholds=(0.5, 0.7))
+        b = choose_min_score([out], [fr2], decision=d, thresholds=(0.5, 0.7), ids=(1, 0))
         assert a == b
 
 
@@ -145,11 +146,46 @@ def test_command_writes_a_checkpoint_the_pipeline_uses(tiny_set, tmp_path):
             "--out", str(out), "--epochs", "1"]  # fmt: skip
     assert main(args) == 0
     report = json.loads(out.with_suffix(".second-look.json").read_text())
-    assert set(report["sweeps"]) == {"detector", "points", "classify"}
-    assert report["classify"] == (report["best_f1"]["classify"] > report["best_f1"]["points"])
+    assert set(report["sweeps"]) == {"detector", "points", "classify", "merge"}
+    f1 = report["best_f1"]
+    best = max(f1[d] for d in ("points", "classify", "merge"))
+    assert f1[report["decision"]] == best  # the best way, the simplest of a tie
+    assert [d for d in ("points", "classify", "merge") if f1[d] == best][0] == report["decision"]
     hp = HarvestPerception(str(out), backend="torch")
     assert hp.method.second_look is not None
     assert hp.method.second_look.min_score == report["min_score"]
+
+
+def test_recalibrate_keeps_the_network_and_chooses_again(tiny_set, tmp_path, capsys):
+    import torch
+
+    from pickpoint.models.checkpoints import load_checkpoint_dict
+    from pickpoint.models.second_look import CHECKPOINT_KEY, read_state
+
+    trained = tmp_path / "with-look.pt"
+    assert main(["second-look", "--detector", str(default_weights()), "--data", str(tiny_set),
+                 "--out", str(trained), "--epochs", "1"]) == 0  # fmt: skip
+    again = tmp_path / "again.pt"
+    assert main(["second-look", "--detector", str(trained), "--data", str(tiny_set),
+                 "--calib-split", "test", "--out", str(again), "--recalibrate"]) == 0  # fmt: skip
+    report = json.loads(again.with_suffix(".second-look.json").read_text())
+    first = json.loads(trained.with_suffix(".second-look.json").read_text())
+    assert report["was"] == {"decision": first["decision"], "min_score": first["min_score"]}
+    assert report["calibrated_on"].endswith("data.yaml:test")
+    a = read_state(load_checkpoint_dict(trained))
+    b = read_state(load_checkpoint_dict(again))
+    assert (b["decision"], b["min_score"]) == (report["decision"], report["min_score"])
+    assert b["trained_on"] == a["trained_on"]
+    for k, v in a["state_dict"].items():  # the same network
+        assert torch.equal(b["state_dict"][k], v)
+    # a checkpoint without a second look is refused with the way to make one
+    bare = load_checkpoint_dict(default_weights())
+    bare.pop(CHECKPOINT_KEY)
+    torch.save(bare, tmp_path / "bare.pt")
+    capsys.readouterr()
+    assert main(["second-look", "--detector", str(tmp_path / "bare.pt"), "--data", str(tiny_set),
+                 "--out", str(tmp_path / "x.pt"), "--recalibrate"]) == 2  # fmt: skip
+    assert "bare.pt: carries no second look to recalibrate" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

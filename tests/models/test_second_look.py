@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from pickpoint.errors import CheckpointError, ShapeError
+from pickpoint.errors import CheckpointError, ConfigError, ShapeError
 from pickpoint.models.second_look import (
     CHECKPOINT_KEY,
     OFFSET_SCALE_PX,
@@ -88,12 +88,35 @@ def test_decide_points_only_keeps_the_detector_decision():
     c = _cand([[0, 0, 10, 10], [0, 0, 10, 11], [50, 50, 60, 60]], [0, 1, 0], [0.6, 0.5, 0.3],
               [[5, 1], [5, 2], [55, 51]])  # fmt: skip
     out = _outputs([[0, 9, 0]] * 3, [[0.5, 0.5]] * 3)
-    keep, cls, score, pts = decide(c, out, min_score=0.4, classify=False)
+    keep, cls, score, pts = decide(c, out, min_score=0.4, decision="points")
     assert keep.tolist() == [0, 1] and cls.tolist() == [0, 1]
     np.testing.assert_allclose(score, [0.6, 0.5])
     np.testing.assert_allclose(pts, [[13, 9], [5, 2]])  # only the pickable point moves
-    _, _, _, pts = decide(c, out, min_score=0.4, classify=False, refine_point=False)
+    _, _, _, pts = decide(c, out, min_score=0.4, decision="points", refine_point=False)
     np.testing.assert_allclose(pts, [[5, 1], [5, 2]])
+
+
+def test_decide_merge_makes_one_target_per_bunch():
+    # bunch A: pickable 0.45 and 0.30, non-pickable 0.40 (all overlapping); bunch B: two
+    # confident boxes of both classes (0.7 + 0.6 -> capped at 1); bunch C: pickable 0.2 alone
+    c = _cand([[0, 0, 10, 10], [0, 0, 10, 11], [0, 1, 10, 11], [50, 50, 60, 60], [50, 50, 61, 60],
+               [100, 100, 110, 110]], [0, 0, 1, 1, 0, 0], [0.45, 0.30, 0.40, 0.7, 0.6, 0.2],
+              [[5, 1], [5, 2], [5, 3], [55, 51], [55, 52], [105, 101]])  # fmt: skip
+    # the second look: pickable for bunch A's leader, non-pickable for B's, pickable for C
+    logits = [[2, 0, 0], [0, 0, 0], [0, 0, 0], [0, 2, 0], [0, 0, 0], [2, 0, 0]]
+    out = _outputs(logits, [[0.25, 0.0]] * 6)
+    keep, cls, score, pts = decide(c, out, min_score=0.5, nms_iou=0.6, decision="merge")
+    assert keep.tolist() == [3, 0] and cls.tolist() == [1, 0]
+    np.testing.assert_allclose(score, [1.0, 0.85], rtol=1e-6)  # A: max pickable + non-pickable
+    np.testing.assert_allclose(pts, [[55, 51], [5 + 4, 1]])  # only the pickable point moves
+    keep, _, score, _ = decide(c, out, min_score=0.1, nms_iou=0.6, decision="merge")
+    assert keep.tolist() == [3, 0, 5] and score[2] == pytest.approx(0.2)
+
+
+def test_decide_refuses_an_unknown_decision():
+    c = _cand([[0, 0, 1, 1]], [0], [0.5], [[0, 0]])
+    with pytest.raises(ConfigError, match="decision must be one of"):
+        decide(c, np.zeros((1, 5)), 0.5, decision="vote")
 
 
 def test_decide_refuses_wrong_outputs_and_handles_no_candidates():
@@ -105,17 +128,19 @@ def test_decide_refuses_wrong_outputs_and_handles_no_candidates():
     assert len(keep) == len(cls) == len(score) == 0 and pts.shape == (0, 2)
 
 
-def _state(min_score=0.5, classify=False, window=32, channels=4):
+def _state(min_score=0.5, decision="points", window=32, channels=4):
     torch.manual_seed(0)
-    return make_state(build_net(channels, window), channels, window, min_score, classify, "test")
+    return make_state(build_net(channels, window), channels, window, min_score, decision, "test")
 
 
 def test_read_state_checks_fields_and_version():
     assert read_state({"model": None}) is None
     st = _state()
-    assert read_state({CHECKPOINT_KEY: st}) is st
-    with pytest.raises(CheckpointError, match="must hold"):
+    assert read_state({CHECKPOINT_KEY: st}) == st  # a checked copy
+    with pytest.raises(CheckpointError, match="x.pt: .* must hold"):
         read_state({CHECKPOINT_KEY: {"version": 1}}, "x.pt")
+    with pytest.raises(CheckpointError, match="x.pt: .*version None"):
+        read_state({CHECKPOINT_KEY: [1, 2]}, "x.pt")
     with pytest.raises(CheckpointError, match="version 9"):
         read_state({CHECKPOINT_KEY: {**st, "version": 9}}, "x.pt")
 
@@ -142,16 +167,30 @@ def test_second_look_refuses_mismatched_weights_and_channels():
         look(np.zeros((40, 40, 3), np.uint8), _cand([[0, 0, 1, 1]], [0], [0.5], [[0, 0]]))
 
 
+def test_read_state_reads_version_1_and_refuses_bad_decisions():
+    v1 = {k: v for k, v in _state().items() if k != "decision"}
+    v1.update(version=1, classify=True)
+    assert read_state({CHECKPOINT_KEY: v1})["decision"] == "classify"
+    assert read_state({CHECKPOINT_KEY: {**v1, "classify": False}})["decision"] == "points"
+    assert v1["classify"] is True  # the stored dict is not changed
+    with pytest.raises(CheckpointError, match=r"version 1 must hold .*'classify'"):
+        read_state({CHECKPOINT_KEY: _state() | {"version": 1}})
+    with pytest.raises(CheckpointError, match="decision 'vote'; expected one of"):
+        read_state({CHECKPOINT_KEY: _state() | {"decision": "vote"}})
+    with pytest.raises(CheckpointError, match="version 3; this pickpoint reads versions 1 and 2"):
+        read_state({CHECKPOINT_KEY: _state() | {"version": 3}})
+
+
 def test_attach_round_trips_through_the_restricted_loader(tmp_path):
     from pickpoint.models import PickpointYOLO
     from pickpoint.models.checkpoints import load_checkpoint_dict
     from pickpoint.pipeline.weights import default_weights
 
-    st = _state(min_score=0.45, classify=True)
+    st = _state(min_score=0.45, decision="classify")
     out = attach_second_look(default_weights(), tmp_path / "m.pt", st)
     ckpt = load_checkpoint_dict(out)  # weights_only: plain tensors and numbers only
     got = read_state(ckpt, str(out))
-    assert got["min_score"] == 0.45 and got["classify"] is True and got["trained_on"] == "test"
+    assert (got["min_score"], got["decision"], got["trained_on"]) == (0.45, "classify", "test")
     for k, v in st["state_dict"].items():
         assert torch.equal(got["state_dict"][k], v)
     assert PickpointYOLO(str(out)).task == "pose"  # still an ordinary Ultralytics checkpoint

@@ -24,13 +24,13 @@ def _detector_only():
     return {"second_look": False}
 
 
-def _constant_look(tmp_path, bias, classify, min_score=0.4, name="look.pt"):
+def _constant_look(tmp_path, bias, decision, min_score=0.4, name="look.pt"):
     net = build_net(4, 64)
     with torch.no_grad():
         last = net.head[-1]
         last.weight.zero_()
         last.bias.copy_(torch.tensor(bias, dtype=torch.float32))
-    state = make_state(net, 4, 64, min_score, classify, "constant test network")
+    state = make_state(net, 4, 64, min_score, decision, "constant test network")
     return str(attach_second_look(default_weights(), tmp_path / name, state))
 
 
@@ -43,7 +43,7 @@ def frames():
 @pytest.mark.parametrize("backend", ["torch", "onnx"])
 def test_points_only_moves_pickable_points_by_the_offset(tmp_path, frames, backend):
     dx, dy = 0.25, -0.125  # -> +4 px, -2 px
-    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, dx, dy], classify=False)
+    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, dx, dy], decision="points")
     looked = HarvestPerception(weights, backend=backend)
     plain = HarvestPerception(
         default_weights(),
@@ -67,7 +67,7 @@ def test_points_only_moves_pickable_points_by_the_offset(tmp_path, frames, backe
 
 def test_classify_takes_class_and_score_from_the_second_look(tmp_path, frames):
     # pickable logit 3, others 0: every target pickable at e^3 / (e^3 + 2)
-    weights = _constant_look(tmp_path, [3.0, 0.0, 0.0, 0.0, 0.0], classify=True)
+    weights = _constant_look(tmp_path, [3.0, 0.0, 0.0, 0.0, 0.0], decision="classify")
     looked = HarvestPerception(weights, backend="torch")
     p = np.exp(3) / (np.exp(3) + 2)
     res = looked(frames[0])
@@ -80,8 +80,28 @@ def test_classify_takes_class_and_score_from_the_second_look(tmp_path, frames):
     assert len(strict(frames[0])) == 0
 
 
+def test_merge_gives_one_target_per_bunch(tmp_path, frames):
+    from pickpoint.models.second_look import _pairwise_iou
+
+    # every candidate pickable by the second look; merge with the detector's summed scores
+    weights = _constant_look(tmp_path, [3.0, 0.0, 0.0, 0.0, 0.0], decision="merge",
+                             min_score=0.3)  # fmt: skip
+    looked = HarvestPerception(weights, backend="torch")
+    assert looked.method.second_look.decision == "merge"
+    seen = 0
+    for f in frames:
+        r = looked(f)
+        assert (r.class_id == 0).all()
+        iou = _pairwise_iou(r.xyxy.astype(np.float64))
+        np.fill_diagonal(iou, 0.0)
+        assert (iou < 0.6).all()  # no bunch is reported twice
+        assert (r.confidence >= 0.3).all() and (r.confidence <= 1.0).all()
+        seen += len(r.class_id)
+    assert seen >= 3
+
+
 def test_second_look_off_is_the_detector_alone(tmp_path, frames):
-    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 1.0, 1.0], classify=False)
+    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 1.0, 1.0], decision="points")
     cfg = PerceptionConfig(conf=0.4, method_options={"second_look": False})
     off = HarvestPerception(weights, config=cfg, backend="torch")
     plain = HarvestPerception(
@@ -95,7 +115,7 @@ def test_second_look_off_is_the_detector_alone(tmp_path, frames):
 
 
 def test_a_batch_gives_the_frame_by_frame_results(tmp_path, frames):
-    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 0.5, 0.0], classify=False)
+    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 0.5, 0.0], decision="points")
     hp = HarvestPerception(weights, backend="torch")
     assert hp.method.batches  # one network call, then the second look per frame
     batch = hp.perceive_batch(frames)
@@ -110,8 +130,8 @@ def test_a_batch_gives_the_frame_by_frame_results(tmp_path, frames):
     [
         ({"min_score": 2}, "min_score: expected 0..1"),
         ({"second_look": "yes"}, "second_look: expected true or false"),
-        ({"classify": 1}, "classify: expected true or false"),
-        ({"window": 32}, "known: candidate_conf, classify"),
+        ({"decision": "vote"}, "decision: expected one of points, classify, merge or null"),
+        ({"classify": True}, "known: candidate_conf, decision"),
     ],
 )
 def test_bad_options_are_refused(options, message):
@@ -122,7 +142,7 @@ def test_bad_options_are_refused(options, message):
 
 
 def test_a_second_look_needs_one_pickable_and_one_other_class(tmp_path):
-    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 0.0, 0.0], classify=False)
+    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 0.0, 0.0], decision="points")
     both = PerceptionConfig(pickable_names=("pickable", "non-pickable"))
     with pytest.raises(ConfigError, match="one pickable and one non-pickable class"):
         HarvestPerception(weights, config=both, backend="torch")
@@ -135,7 +155,7 @@ def test_a_second_look_needs_one_pickable_and_one_other_class(tmp_path):
 def test_the_second_look_reads_the_models_own_pickable_id(tmp_path):
     # naming the other class pickable makes id 1 the pickable one: the candidates' "is
     # pickable" feature and the class mapping follow that id, not class 0
-    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 0.0, 0.0], classify=False)
+    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 0.0, 0.0], decision="points")
     default = HarvestPerception(weights, backend="torch").method
     assert default.second_look.pickable_id == 0 and default._look_ids == (0, 1)
     flipped = PerceptionConfig(pickable_names=("non-pickable",))

@@ -1,6 +1,6 @@
 """``pickpoint second-look``: train a StarBL-YOLO checkpoint's second look (docs/second-look.md).
 
-Registration stays torch-free; the work is :func:`pickpoint.eval.second_look_train.fit_second_look`.
+Registration stays torch-free; the work is :mod:`pickpoint.eval.second_look_fit`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ __all__ = ["register"]
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from pickpoint.eval.second_look_train import fit_second_look
+    from pickpoint.eval.second_look_fit import fit_second_look, recalibrate_second_look
 
     if not Path(args.detector).is_file():
         raise ConfigError(f"--detector {args.detector}: no such checkpoint")
@@ -27,6 +27,10 @@ def _cmd(args: argparse.Namespace) -> int:
         raise ConfigError(f"--epochs must be >= 1, got {args.epochs}")
     if not 0 < args.candidate_conf < 1:
         raise ConfigError(f"--candidate-conf must be in (0, 1), got {args.candidate_conf}")
+    if args.recalibrate:
+        recalibrate_second_look(args.detector, args.data, args.out, args.calib_split,
+                                args.imgsz, args.candidate_conf)  # fmt: skip
+        return 0
     if args.train_split == args.calib_split:
         raise ConfigError("--train-split and --calib-split must differ (the operating point is "
                           "chosen on frames the second look did not learn)")  # fmt: skip
@@ -46,7 +50,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "resolution crops around each candidate's picking point (class and point offset), "
             "chooses its operating point on another split and writes detector + second look "
             "to --out, with a JSON report beside it (docs/second-look.md). Use splits the "
-            "detector was not trained on."
+            "detector was not trained on. With --recalibrate the checkpoint's trained second "
+            "look is kept and only its decision and threshold are chosen again on --calib-split."
         ),
     )
     p.add_argument("--detector", required=True, help="trained StarBL-YOLO (pose) checkpoint")
@@ -60,5 +65,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--candidate-conf", type=float, default=0.05,
                    help="detector score gate of the candidates (0.05)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="training seed (0)")
+    p.add_argument("--recalibrate", action="store_true",
+                   help="keep --detector's trained second look; choose its decision and "
+                        "threshold again on --calib-split (no training)")  # fmt: skip
     add_trust_argument(p)
     p.set_defaults(func=with_trust(_cmd))

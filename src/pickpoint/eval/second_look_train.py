@@ -10,7 +10,8 @@
    smooth-L1 loss on the offsets; random shifts of up to ``jitter`` pixels (the offset target
    moves with the crop) and horizontal flips (offset and point position mirrored).
 3. :func:`choose_min_score`: the score threshold with the best pickable F1 on another split,
-   through :func:`pickpoint.models.second_look.decide` - the function the pipeline applies.
+   through :func:`pickpoint.models.second_look.decide` - the function the pipeline applies
+   (the three decisions compared and stored by :mod:`pickpoint.eval.second_look_fit`).
 
 Use a split the detector was not trained on: on its own training images a detector's
 candidates are more confident and better placed than on new frames, and the second look would
@@ -216,10 +217,10 @@ def _instances(
     out: np.ndarray,
     min_score: float,
     nms_iou: float,
-    classify: bool,
+    decision: str,
     ids: tuple[int, int],
 ) -> Instances:
-    keep, cls, score, pts = decide(cand, out, min_score, nms_iou, classify=classify,
+    keep, cls, score, pts = decide(cand, out, min_score, nms_iou, decision=decision,
                                    pickable_id=ids[0], non_pickable_id=ids[1])  # fmt: skip
     return Instances(cand.xyxy[keep].astype(np.float64), cls, score.astype(np.float64),
                      pts[:, None].astype(np.float64), np.ones((len(keep), 1), bool))  # fmt: skip
@@ -228,14 +229,14 @@ def _instances(
 def choose_min_score(
     outputs: Sequence[np.ndarray],
     frames: Sequence[FrameCandidates],
-    classify: bool = True,
+    decision: str = "classify",
     nms_iou: float = 0.6,
     thresholds: Sequence[float] = THRESHOLDS,
     ids: tuple[int, int] = (0, 1),
 ) -> tuple[float, list[dict[str, float]]]:
     """The threshold with the best pickable F1 (IoU >= 0.5) and the sweep, one row per
     threshold: ``min_score``, ``P``, ``R``, ``F1``, ``median_px`` (matched pickable points,
-    refined). ``classify`` as in :func:`~pickpoint.models.second_look.decide` (without it the
+    refined). ``decision`` as in :func:`~pickpoint.models.second_look.decide` (``"points"``: the
     threshold is on the detector's score). ``ids``: the data's (pickable, other) class ids."""
     from pickpoint.eval.matching import match_instances
 
@@ -243,7 +244,7 @@ def choose_min_score(
     rows = []
     for t in thresholds:
         preds = [
-            _instances(f.cand, o, t, nms_iou, classify, ids)
+            _instances(f.cand, o, t, nms_iou, decision, ids)
             for f, o in zip(frames, outputs, strict=True)
         ]
         c = detection_counts(preds, gts, conf=0.0, class_ids=[ids[0]])
@@ -259,77 +260,3 @@ def choose_min_score(
                      "F1": round(f1, 4), "median_px": med})  # fmt: skip
     best = max(rows, key=lambda r: (r["F1"], -abs(r["min_score"] - 0.5)))
     return best["min_score"], rows
-
-
-def fit_second_look(
-    detector_path: str,
-    data_yaml: str,
-    out: str,
-    train_split: str = "train",
-    calib_split: str = "val",
-    imgsz: int | None = None,
-    window: int = 64,
-    epochs: int = 15,
-    candidate_conf: float = 0.05,
-    seed: int = 0,
-    log: Callable[[str], None] = print,
-    pickable_name: str = "pickable",
-) -> dict:
-    """Train a second look for ``detector_path`` on ``train_split`` of ``data_yaml``, choose
-    its operating point on ``calib_split`` and write detector + second look to ``out``.
-
-    On the calibration split three ways are scored at their best threshold: the detector
-    alone, the second look moving points only, and the second look deciding class and score
-    too; the stored ``classify`` is whichever of the last two has the higher pickable F1
-    (ties: points only). Returns the report (sweeps, choice, counts) that is also written as
-    JSON beside ``out``. The data's class named ``pickable_name`` is the pickable one.
-    """
-    import json
-    from pathlib import Path
-
-    from pickpoint.eval.dataset import load_split
-    from pickpoint.models import PickpointYOLO
-    from pickpoint.models.checkpoints import trained_imgsz
-    from pickpoint.models.second_look_runtime import attach_second_look, make_state
-
-    det = PickpointYOLO(detector_path)
-    size = imgsz or trained_imgsz(det)
-    channels = int(det.model.yaml.get("channels", 3))
-    splits = {}
-    for name in (train_split, calib_split):
-        split = load_split(data_yaml, name)
-        if not split.images:
-            raise ConfigError(f"{data_yaml}: split {name!r} has no images")
-        ids = class_ids(split.names, str(data_yaml), pickable_name)
-        log(f"second look: detector candidates on {len(split.images)} {name} images")
-        splits[name] = collect(det, split, size, window, candidate_conf=candidate_conf,
-                               channels=channels, pickable_id=ids[0])  # fmt: skip
-    net = train(splits[train_split], window, epochs=epochs, seed=seed, log=log)
-    calib = splits[calib_split]
-    outputs = outputs_of(net, calib, window)
-    zero = [np.zeros_like(o) for o in outputs]  # no offsets: the detector's own points
-    sweeps = {
-        "detector": choose_min_score(zero, calib, classify=False, ids=ids),
-        "points": choose_min_score(outputs, calib, classify=False, ids=ids),
-        "classify": choose_min_score(outputs, calib, classify=True, ids=ids),
-    }
-    f1 = {k: max(r["F1"] for r in rows) for k, (_, rows) in sweeps.items()}
-    classify = f1["classify"] > f1["points"]
-    chosen = sweeps["classify" if classify else "points"][0]
-    where = Path(data_yaml)  # the set's folder and split, not this machine's path
-    n_train = len(splits[train_split])
-    trained_on = f"{where.parent.name}/{where.name}:{train_split} ({n_train} images)"
-    state = make_state(net, channels, window, chosen, classify, trained_on)
-    attach_second_look(detector_path, out, state)
-    report = {
-        "detector": str(detector_path), "data": str(data_yaml), "imgsz": size,
-        "window": window, "epochs": epochs, "candidate_conf": candidate_conf, "seed": seed,
-        "train_candidates": int(sum(len(f.label) for f in splits[train_split])),
-        "classify": classify, "min_score": chosen, "best_f1": f1,
-        "sweeps": {k: rows for k, (_, rows) in sweeps.items()},
-    }  # fmt: skip
-    Path(out).with_suffix(".second-look.json").write_text(json.dumps(report, indent=2))
-    log(f"second look: {'classifies and moves points' if classify else 'moves points only'}, "
-        f"min_score {chosen}; calibration F1 detector {f1['detector']:.3f}, points "
-        f"{f1['points']:.3f}, classify {f1['classify']:.3f}; wrote {out}")  # fmt: skip
-    return report

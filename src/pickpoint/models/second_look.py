@@ -30,10 +30,11 @@ from typing import Any
 
 import numpy as np
 
-from pickpoint.errors import CheckpointError, ShapeError
+from pickpoint.errors import CheckpointError, ConfigError, ShapeError
 
 __all__ = [
     "CHECKPOINT_KEY",
+    "DECISIONS",
     "NON_PICKABLE",
     "NO_BUNCH",
     "NUM_FEATURES",
@@ -58,7 +59,10 @@ PICKABLE, NON_PICKABLE, NO_BUNCH = 0, 1, 2
 NUM_FEATURES = 7
 #: The network predicts offsets in units of this many pixels.
 OFFSET_SCALE_PX = 16.0
-STATE_VERSION = 1
+#: Version of the stored state: 2 stores ``decision``; version 1 (a ``classify`` flag) is read.
+STATE_VERSION = 2
+#: How :func:`decide` turns candidates into targets (docs/second-look.md).
+DECISIONS = ("points", "classify", "merge")
 
 
 @dataclass
@@ -175,13 +179,21 @@ def read_state(ckpt: Any, source: str = "checkpoint") -> dict[str, Any] | None:
     if not isinstance(ckpt, dict) or CHECKPOINT_KEY not in ckpt:
         return None
     state = ckpt[CHECKPOINT_KEY]
-    need = {"version", "window", "channels", "state_dict", "min_score", "classify"}
-    if not isinstance(state, dict) or not need <= set(state):
-        have = sorted(state) if isinstance(state, dict) else type(state).__name__
-        raise CheckpointError(f"{source}: {CHECKPOINT_KEY} must hold {sorted(need)}, has {have}")
-    if state["version"] != STATE_VERSION:
-        raise CheckpointError(f"{source}: {CHECKPOINT_KEY} version {state['version']!r}; this "
-                              f"pickpoint reads version {STATE_VERSION}")  # fmt: skip
+    version = state.get("version") if isinstance(state, dict) else None
+    if version not in (1, STATE_VERSION):
+        raise CheckpointError(f"{source}: {CHECKPOINT_KEY} version {version!r}; this pickpoint "
+                              f"reads versions 1 and {STATE_VERSION}")  # fmt: skip
+    how = "classify" if version == 1 else "decision"
+    need = {"version", "window", "channels", "state_dict", "min_score", how}
+    if not need <= set(state):
+        raise CheckpointError(f"{source}: {CHECKPOINT_KEY} version {version} must hold "
+                              f"{sorted(need)}, has {sorted(state)}")  # fmt: skip
+    state = dict(state)
+    if version == 1:  # a classify flag: classify or points only
+        state["decision"] = "classify" if state.pop("classify") else "points"
+    if state["decision"] not in DECISIONS:
+        raise CheckpointError(f"{source}: {CHECKPOINT_KEY} decision {state['decision']!r}; "
+                              f"expected one of {list(DECISIONS)}")  # fmt: skip
     return state
 
 
@@ -198,22 +210,33 @@ def decide(
     min_score: float,
     nms_iou: float = 0.6,
     refine_point: bool = True,
-    classify: bool = True,
+    decision: str = "classify",
     pickable_id: int = 0,
     non_pickable_id: int = 1,
 ) -> tuple[np.ndarray, ...]:
     """The targets of one frame from the candidates and the network's (N, 5) outputs.
 
-    With ``classify`` each candidate takes the likelier of pickable / non-pickable and that
-    probability as its score, and class-agnostic NMS at ``nms_iou`` (``cv2.dnn.NMSBoxes``)
-    keeps one box per bunch (the detector's class-aware NMS may have left one of each class).
-    Without it the detector's class and score stand (the second look only moves points). Then
-    targets scoring under ``min_score`` are dropped, and a pickable target's point moves by the
-    predicted offset when ``refine_point``. Returns (keep indices into the candidates, class
-    ids, scores, points (K, 2)), highest score first.
+    ``decision`` (one of :data:`DECISIONS`):
+
+    - ``"points"``: the detector's class and score stand; the second look only moves points.
+    - ``"classify"``: each candidate takes the likelier of pickable / non-pickable and that
+      probability as its score; class-agnostic NMS at ``nms_iou`` (``cv2.dnn.NMSBoxes``) keeps
+      one box per bunch (the detector's class-aware NMS may have left one of each class).
+    - ``"merge"``: the candidates of one bunch (greedy, highest detector score first, IoU >=
+      ``nms_iou`` with the leader) become one target: the leader's box and point, the sum of
+      the best detector score of each class in the group as its score (capped at 1: a bunch
+      the detector splits between the two classes keeps its full score) and the second look's
+      likelier class of the leader. Not in seed 000; pickpoint's own rule (docs/second-look.md).
+
+    Then targets scoring under ``min_score`` are dropped, and a pickable target's point moves
+    by the predicted offset when ``refine_point``. Returns (keep indices into the candidates,
+    class ids, scores, points (K, 2)), highest score first.
     """
     import cv2
 
+    if decision not in DECISIONS:
+        raise ConfigError(f"second look: decision must be one of {list(DECISIONS)}, got "
+                         f"{decision!r}")  # fmt: skip
     n = len(cand)
     outputs = np.asarray(outputs, np.float32)
     if outputs.shape != (n, 5):
@@ -221,11 +244,16 @@ def decide(
     if n == 0:
         empty = np.zeros(0, np.int64)
         return empty, empty, np.zeros(0, np.float32), np.zeros((0, 2), np.float32)
-    if classify:
-        prob = softmax(outputs[:, :3].astype(np.float64))
-        is_pick = prob[:, PICKABLE] >= prob[:, NON_PICKABLE]
+    prob = softmax(outputs[:, :3].astype(np.float64))
+    is_pick = prob[:, PICKABLE] >= prob[:, NON_PICKABLE]
+    look_cls = np.where(is_pick, pickable_id, non_pickable_id).astype(np.int64)
+    if decision == "merge":
+        keep, score = _merge_bunches(cand, nms_iou)
+        cls_all = look_cls
+        keep = keep[score[keep] >= min_score]
+    elif decision == "classify":
         score = np.where(is_pick, prob[:, PICKABLE], prob[:, NON_PICKABLE]).astype(np.float32)
-        cls_all = np.where(is_pick, pickable_id, non_pickable_id).astype(np.int64)
+        cls_all = look_cls
         b = cand.xyxy.astype(np.float64)
         xywh = np.stack([b[:, 0], b[:, 1], b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]], 1)
         above = np.flatnonzero(score >= min_score)
@@ -241,6 +269,35 @@ def decide(
         pick = cls == pickable_id
         pts[pick] += outputs[keep][pick, 3:5] * OFFSET_SCALE_PX
     return keep, cls, score[keep].astype(np.float32), pts
+
+
+def _pairwise_iou(b: np.ndarray) -> np.ndarray:
+    """(N, N) IoU of (N, 4) xyxy boxes (NumPy: the ONNX path stays torch-free)."""
+    lo, hi = np.maximum(b[:, None, :2], b[None, :, :2]), np.minimum(b[:, None, 2:], b[None, :, 2:])
+    inter = np.prod(np.clip(hi - lo, 0, None), axis=2)
+    area = np.prod(b[:, 2:] - b[:, :2], axis=1)
+    union = area[:, None] + area[None, :] - inter
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(union > 0, inter / union, 0.0)
+
+
+def _merge_bunches(cand: Candidates, iou: float) -> tuple[np.ndarray, np.ndarray]:
+    """(leader indices, (N,) float32 scores: a leader's bunch score, 0 elsewhere) of the
+    greedy grouping of :func:`decide`'s ``"merge"``."""
+    ious = _pairwise_iou(cand.xyxy.astype(np.float64))
+    free = np.ones(len(cand), bool)
+    score = np.zeros(len(cand), np.float32)
+    leaders = []
+    for i in np.argsort(-cand.conf, kind="stable"):
+        if not free[i]:
+            continue
+        group = np.flatnonzero(free & (ious[i] >= iou))
+        group = np.union1d(group, [i])  # a degenerate box overlaps nothing, itself included
+        free[group] = False
+        best = [cand.conf[group][cand.cls[group] == k].max() for k in np.unique(cand.cls[group])]
+        score[i] = min(1.0, float(np.sum(best)))
+        leaders.append(i)
+    return np.asarray(leaders, np.int64), score
 
 
 def candidates_from_results(pred: Any) -> Candidates:

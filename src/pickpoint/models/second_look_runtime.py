@@ -29,7 +29,7 @@ __all__ = ["SecondLook", "attach_second_look", "make_state"]
 
 
 def make_state(
-    net: Any, channels: int, window: int, min_score: float, classify: bool, trained_on: str = ""
+    net: Any, channels: int, window: int, min_score: float, decision: str, trained_on: str = ""
 ) -> dict[str, Any]:
     """The dict stored in a checkpoint under ``CHECKPOINT_KEY``: plain tensors and numbers
     (loadable with ``torch.load(weights_only=True)``)."""
@@ -38,7 +38,7 @@ def make_state(
         "window": int(window),
         "channels": int(channels),
         "min_score": float(min_score),
-        "classify": bool(classify),
+        "decision": str(decision),
         "trained_on": str(trained_on),
         "state_dict": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
     }  # fmt: skip
@@ -61,7 +61,7 @@ class SecondLook:
         self.window = int(state["window"])
         self.channels = int(state["channels"])
         self.min_score = float(state["min_score"])
-        self.classify = bool(state["classify"])
+        self.decision = str(state["decision"])
         self.trained_on = str(state.get("trained_on", ""))
         self.backend = backend
         net = build_net(self.channels, self.window)

@@ -10,8 +10,9 @@ non-pickable bunch has no point (NaN) and is reported for obstacle awareness onl
 Beyond the paper, a checkpoint may carry a *second look* (:mod:`pickpoint.models.second_look`,
 docs/decisions.md "Second look"): the detector then runs with the low score gate
 ``candidate_conf``, a small network re-reads each candidate at full resolution around its
-picking point and decides its class, its score and a point offset; the final threshold is the
-second look's ``min_score`` (chosen with it, stored in the checkpoint), not
+picking point and predicts its class and a point offset, and its ``decision`` (points only,
+classify, or merge one bunch's class boxes; docs/second-look.md) makes the targets; the final
+threshold is the second look's ``min_score`` (chosen with it, stored in the checkpoint), not
 ``PerceptionConfig.conf``. ``method_options: {second_look: false}`` runs the detector alone.
 """
 
@@ -42,10 +43,13 @@ class StarBLOptions:
         candidate_conf: detector score gate of the candidates the second look reads.
         min_score: final threshold on the second look's score; ``None`` = the one stored with
             it (chosen on a calibration split, docs/model-card.md).
-        nms_iou: IoU of the class-agnostic NMS after the second look.
+        nms_iou: IoU of the class-agnostic NMS (``classify``) or of a bunch's group
+            (``merge``) after the second look.
         refine_point: move the picking point by the second look's offset.
-        classify: let the second look decide class and score (``False``: it only moves the
-            points; the detector's class and score stand); ``None`` = as stored with it.
+        decision: ``"points"`` (the detector's class and score stand, points move),
+            ``"classify"`` (the second look's class and score) or ``"merge"`` (one target per
+            bunch: summed class scores, the second look's class); ``None`` = as stored with it
+            (:func:`pickpoint.models.second_look.decide`).
     """
 
     second_look: bool = True
@@ -53,12 +57,15 @@ class StarBLOptions:
     min_score: float | None = None
     nms_iou: float = 0.6
     refine_point: bool = True
-    classify: bool | None = None
+    decision: str | None = None
 
     def __post_init__(self) -> None:
-        for name in ("second_look", "refine_point", "classify"):
-            if name == "classify" and self.classify is None:
-                continue
+        from pickpoint.models.second_look import DECISIONS
+
+        if self.decision is not None and self.decision not in DECISIONS:
+            raise ConfigError(f"starbl method option decision: expected one of "
+                              f"{', '.join(DECISIONS)} or null, got {self.decision!r}")  # fmt: skip
+        for name in ("second_look", "refine_point"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"starbl method option {name}: expected true or false, got "
                                   f"{getattr(self, name)!r}")  # fmt: skip
@@ -175,7 +182,7 @@ class StarBL(Method):
         pick_id, other = self._look_ids
         keep, cls, score, pts = decide(
             cand, look(pred.image, cand), look.min_score if o.min_score is None else o.min_score,
-            o.nms_iou, o.refine_point, look.classify if o.classify is None else o.classify,
+            o.nms_iou, o.refine_point, look.decision if o.decision is None else o.decision,
             pick_id, other,
         )  # fmt: skip
         n = len(keep)
