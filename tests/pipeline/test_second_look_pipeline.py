@@ -81,7 +81,7 @@ def test_classify_takes_class_and_score_from_the_second_look(tmp_path, frames):
 
 
 def test_merge_gives_one_target_per_bunch(tmp_path, frames):
-    from pickpoint.models.second_look import _pairwise_iou
+    from pickpoint.boxes import box_iou
 
     # every candidate pickable by the second look; merge with the detector's summed scores
     weights = _constant_look(tmp_path, [3.0, 0.0, 0.0, 0.0, 0.0], decision="merge",
@@ -92,7 +92,7 @@ def test_merge_gives_one_target_per_bunch(tmp_path, frames):
     for f in frames:
         r = looked(f)
         assert (r.class_id == 0).all()
-        iou = _pairwise_iou(r.xyxy.astype(np.float64))
+        iou = box_iou(r.xyxy, r.xyxy)
         np.fill_diagonal(iou, 0.0)
         assert (iou < 0.6).all()  # no bunch is reported twice
         assert (r.confidence >= 0.3).all() and (r.confidence <= 1.0).all()

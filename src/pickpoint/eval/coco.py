@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pickpoint.boxes import box_iou  # re-exported: eval's matching imports it from here
 from pickpoint.errors import ConfigError, ShapeError
 from pickpoint.eval.instances import Instances
 
@@ -52,19 +53,6 @@ _RECALL_POINTS = np.linspace(0.0, 1.0, 101)
 AREA_FACTOR = 0.53  # Ultralytics' box-area -> object-area factor for OKS
 #: A realistic per-keypoint sigma for a picking point (module docstring); configurable.
 STRICT_SIGMA = 0.035
-
-
-def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(N, 4) x (M, 4) xyxy boxes -> (N, M) IoU (COCO convention: no +1 on widths)."""
-    a, b = np.asarray(a, np.float64).reshape(-1, 4), np.asarray(b, np.float64).reshape(-1, 4)
-    lt = np.maximum(a[:, None, :2], b[None, :, :2])
-    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
-    inter = np.prod(np.clip(rb - lt, 0, None), axis=2)
-    area_a = np.prod(a[:, 2:] - a[:, :2], axis=1)
-    area_b = np.prod(b[:, 2:] - b[:, :2], axis=1)
-    union = area_a[:, None] + area_b[None, :] - inter
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(union > 0, inter / union, 0.0)
 
 
 def oks(

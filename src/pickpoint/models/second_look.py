@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from pickpoint.boxes import box_iou
 from pickpoint.errors import CheckpointError, ConfigError, ShapeError
 
 __all__ = [
@@ -271,20 +272,10 @@ def decide(
     return keep, cls, score[keep].astype(np.float32), pts
 
 
-def _pairwise_iou(b: np.ndarray) -> np.ndarray:
-    """(N, N) IoU of (N, 4) xyxy boxes (NumPy: the ONNX path stays torch-free)."""
-    lo, hi = np.maximum(b[:, None, :2], b[None, :, :2]), np.minimum(b[:, None, 2:], b[None, :, 2:])
-    inter = np.prod(np.clip(hi - lo, 0, None), axis=2)
-    area = np.prod(b[:, 2:] - b[:, :2], axis=1)
-    union = area[:, None] + area[None, :] - inter
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(union > 0, inter / union, 0.0)
-
-
 def _merge_bunches(cand: Candidates, iou: float) -> tuple[np.ndarray, np.ndarray]:
     """(leader indices, (N,) float32 scores: a leader's bunch score, 0 elsewhere) of the
     greedy grouping of :func:`decide`'s ``"merge"``."""
-    ious = _pairwise_iou(cand.xyxy.astype(np.float64))
+    ious = box_iou(cand.xyxy, cand.xyxy)
     free = np.ones(len(cand), bool)
     score = np.zeros(len(cand), np.float32)
     leaders = []
