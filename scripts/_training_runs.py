@@ -14,3 +14,23 @@ def last_epoch(run: Path) -> dict[str, str]:
     with path.open() as fh:
         rows = list(csv.DictReader(fh))
     return {k.strip(): v.strip() for k, v in rows[-1].items()} if rows else {}
+
+
+def training_record(run: Path, weights: Path) -> tuple[str, dict[str, object]]:
+    """(training arguments as YAML text, last epoch's metrics) of the run that made
+    ``weights``: from the run folder (``args.yaml``, ``results.csv``) when it is on this
+    machine, else from the checkpoint, which keeps both (``train_args``, ``train_results``:
+    one list per column). ``("(n/a)", {})`` when neither has them."""
+    run = Path(run)
+    if (run / "args.yaml").is_file():
+        return (run / "args.yaml").read_text(), last_epoch(run)
+    import yaml
+
+    from pickpoint.models.checkpoints import load_checkpoint_dict
+
+    ckpt = load_checkpoint_dict(weights)
+    args = ckpt.get("train_args") if isinstance(ckpt, dict) else None
+    text = yaml.safe_dump(dict(args), sort_keys=False) if args else "(n/a)"
+    results = (ckpt.get("train_results") if isinstance(ckpt, dict) else None) or {}
+    last = {k: (v[-1] if isinstance(v, list) and v else v) for k, v in results.items()}
+    return text, last

@@ -14,12 +14,12 @@ Two views of the same held-out frames (generator seed 1, never seen in training)
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import time
 from pathlib import Path
 
 import numpy as np
+from _training_runs import training_record  # scripts/_training_runs.py
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -120,21 +120,7 @@ def main() -> None:
     Path(args.json).write_text(json.dumps(m, indent=2))
 
     run = ROOT / args.train_run
-    last = {}
-    if (run / "args.yaml").is_file():
-        train_args = (run / "args.yaml").read_text()
-        if (run / "results.csv").is_file():
-            rows = list(csv.DictReader(open(run / "results.csv")))
-            last = {k.strip(): v for k, v in rows[-1].items()} if rows else {}
-    else:  # the run folder is gone: the checkpoint keeps its arguments and its last epoch
-        import yaml
-
-        from pickpoint.models.checkpoints import load_checkpoint_dict
-
-        ckpt = load_checkpoint_dict(weights)
-        train_args = yaml.safe_dump(ckpt.get("train_args") or {}, sort_keys=False) or "(n/a)"
-        results = ckpt.get("train_results") or {}
-        last = {k: (v[-1] if isinstance(v, list) and v else v) for k, v in results.items()}
+    train_args, last = training_record(run, weights)
     cpu = machine_description()
     training = f"""Machine: {cpu}, CPU only (no GPU was available to this project). Ultralytics training
 arguments (from the run's `args.yaml`):
