@@ -113,6 +113,9 @@ def test_oks_of_known_offset():
 def test_box_iou_values():
     iou = box_iou([[0, 0, 10, 10]], [[5, 0, 15, 10], [20, 20, 30, 30], [0, 0, 10, 10]])
     np.testing.assert_allclose(iou, [[50 / 150, 0.0, 1.0]])
+    # an inverted box has area 0: it overlaps nothing, and does not shrink the other's union
+    np.testing.assert_allclose(box_iou([[10, 10, 0, 0]], [[0, 0, 10, 10]]), [[0.0]])
+    np.testing.assert_allclose(box_iou([[0, 0, 10, 10]], [[5, 5, 4, 4]]), [[0.0]])
 
 
 def test_bad_inputs():

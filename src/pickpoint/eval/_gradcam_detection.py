@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from pickpoint.boxes import box_iou
 from pickpoint.errors import ConfigError, PickpointError, ShapeError
 
 __all__ = ["Detection", "Explanation", "NoDetectionsError", "match_anchor", "select"]
@@ -19,15 +20,6 @@ __all__ = ["Detection", "Explanation", "NoDetectionsError", "match_anchor", "sel
 class NoDetectionsError(PickpointError, ValueError):
     """Nothing to explain: no detection above the threshold, none of the class asked for, or a
     detection index past the end of the list."""
-
-
-def _iou(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    lt = np.maximum(box[:2], boxes[:, :2])
-    rb = np.minimum(box[2:], boxes[:, 2:])
-    inter = np.prod(np.clip(rb - lt, 0, None), axis=1)
-    area = lambda b: np.prod(np.clip(b[..., 2:] - b[..., :2], 0, None), axis=-1)  # noqa: E731
-    union = area(box) + area(boxes) - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1), 0.0)
 
 
 def match_anchor(
@@ -45,7 +37,7 @@ def match_anchor(
     """
     boxes = np.asarray(anchor_boxes, np.float64).reshape(-1, 4)
     scores = np.asarray(class_scores, np.float64)
-    iou = _iou(np.asarray(box, np.float64).reshape(4), boxes)
+    iou = box_iou(np.asarray(box, np.float64).reshape(1, 4), boxes)[0]
     best = scores.argmax(0)
     pick = best == class_id if class_id is not None else np.ones(len(boxes), bool)
     if not pick.any():
