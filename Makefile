@@ -39,9 +39,10 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check src tests benchmarks
 
 # Retrain the shipped default model exactly as docs/model-card.md records (2-core CPU: about
-# 75 + 30 + 10 min for the three detector stages and the second look).
+# 75 min for stages 1-2, 30 for stage 3, 55 for stage 4 at 320 px, 4 for the second look).
 DS := datasets/synth-s0
 SL_DS := datasets/synth-s12
+HR_DS := datasets/synth-s20
 default-model: $(STAMP)
 	$(BIN)/pickpoint synth --out $(DS) --n 700 --seed 0 --size 640x480 --split 8:1:1 --overwrite
 	$(BIN)/pickpoint train --model starbl-yolo --data $(DS)/data.yaml --epochs 30 --imgsz 256 \
@@ -57,16 +58,23 @@ default-model: $(STAMP)
 	    --project $(CURDIR)/runs/train --name default-s0-more --set close_mosaic=12 \
 	    --set warmup_epochs=1 --set momentum=0.937 --set weight_decay=0.0005 --set cache=ram \
 	    --set exist_ok=True
+	$(BIN)/pickpoint synth --out $(HR_DS) --n 2000 --seed 20 --size 640x480 --split 8:1:1 \
+	    --overwrite --quiet
+	$(BIN)/pickpoint train --model runs/train/default-s0-more/weights/best.pt \
+	    --data $(HR_DS)/data.yaml --epochs 18 --imgsz 320 --batch 16 --workers 2 --optimizer SGD \
+	    --lr0 0.005 --seed 0 --project $(CURDIR)/runs/train --name default-s20-320 \
+	    --set close_mosaic=6 --set warmup_epochs=1 --set momentum=0.937 \
+	    --set weight_decay=0.0005 --set cache=ram --set exist_ok=True
 	$(BIN)/pickpoint synth --out $(SL_DS) --n 1500 --seed 12 --size 640x480 --split 8:1:1 \
 	    --overwrite --quiet
 	mkdir -p src/pickpoint/weights
-	$(BIN)/pickpoint second-look --detector runs/train/default-s0-more/weights/best.pt \
+	$(BIN)/pickpoint second-look --detector runs/train/default-s20-320/weights/best.pt \
 	    --data $(SL_DS)/data.yaml --window 64 --epochs 20 \
 	    --out src/pickpoint/weights/starbl-yolo-synth.pt
 	mv src/pickpoint/weights/starbl-yolo-synth.second-look.json \
 	    docs/results/starbl-second-look/second-look.json
 	$(BIN)/python scripts/model_card.py src/pickpoint/weights/starbl-yolo-synth.pt \
-	    --train-run runs/train/default-s0-more
+	    --train-run runs/train/default-s20-320
 
 # Retrain the shipped seed 002 model exactly as docs/model-card-ctd.md records (CPU: about 75 min).
 CTD_DS := datasets/fruit-s0

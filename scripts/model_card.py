@@ -132,7 +132,7 @@ arguments (from the run's `args.yaml`):
 ```
 </details>
 
-Last epoch of the last detector stage (Ultralytics' own validation on the 70 val frames): box mAP50
+Last epoch of the last detector stage (Ultralytics' own validation on that stage's val frames): box mAP50
 {last.get("metrics/mAP50(B)", "n/a")}, pose mAP50 {last.get("metrics/mAP50(P)", "n/a")}."""
     old_card = Path(args.out).read_text() if Path(args.out).is_file() else ""
     if not (run / "args.yaml").is_file() and "<details><summary>args.yaml" in old_card:
@@ -183,7 +183,9 @@ demonstration model: it has never seen a real greenhouse. Train on your own data
   nearest row 0.42-0.78 m, occlusion rate 0.35; full list in the dataset's `synth.yaml`).
 - Training set: `pickpoint synth --out datasets/synth-s0 --n 700 --seed 0 --size 640x480
   --split 8:1:1` (560 train / 70 val / 70 test frames; 1290 pickable and 1263 non-pickable
-  labelled bunches), for the three detector stages.
+  labelled bunches), for the first three detector stages (256 px).
+- Stage 4 (320 px): `pickpoint synth --out datasets/synth-s20 --n 2000 --seed 20 --size 640x480
+  --split 8:1:1` (1600 train / 200 val / 200 test frames).
 - Second look (docs/second-look.md): its own set, `pickpoint synth --out datasets/synth-s12
   --n 1500 --seed 12 --size 640x480 --split 8:1:1`; trained on the 1200 train frames, its
   threshold chosen on the 150 val frames.

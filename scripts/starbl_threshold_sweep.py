@@ -3,10 +3,11 @@
     python scripts/starbl_threshold_sweep.py --seed 1 --frames 100 \\
         --out docs/results/starbl-second-look/heldout-seed1-merge.json
 
-``HarvestPerception("default")`` with ``method_options: {min_score: t}`` for each threshold,
-scored like docs/model-card.md (pickable precision / recall at IoU >= 0.5, median picking-point
-error in px and mm). For showing the trade-off only: an operating point is chosen on a
-calibration split (``pickpoint second-look``), never on these frames.
+``HarvestPerception(weights)`` (``--weights``; the shipped ``default`` unless given) with
+``method_options: {min_score: t}`` for each threshold, scored like docs/model-card.md (pickable
+precision / recall at IoU >= 0.5, median picking-point error in px and mm). For showing the
+trade-off only: an operating point is chosen on a calibration split (``pickpoint
+second-look``), never on these frames.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from pathlib import Path
 
 def main() -> None:
     ap = argparse.ArgumentParser()
+    ap.add_argument("--weights", default="default", help="checkpoint (the shipped one)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--frames", type=int, default=100)
     ap.add_argument("--thresholds", type=float, nargs="+", default=[0.35, 0.4, 0.5, 0.55, 0.6])
@@ -35,7 +37,7 @@ def main() -> None:
     rows = []
     for t in args.thresholds:
         config = PerceptionConfig(method_options={"min_score": t})
-        perceive = HarvestPerception("default", config=config)
+        perceive = HarvestPerception(args.weights, config=config)
         score = score_results([perceive(f) for f in rgbd], gts)
         look = perceive.method.second_look
         rows.append({
