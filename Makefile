@@ -72,7 +72,7 @@ default-model: $(STAMP)
 	    --data $(SL_DS)/data.yaml --window 64 --epochs 20 \
 	    --out src/pickpoint/weights/starbl-yolo-synth.pt
 	mv src/pickpoint/weights/starbl-yolo-synth.second-look.json \
-	    docs/results/starbl-second-look/second-look.json
+	    docs/results/starbl-320-s20/second-look.json
 	$(BIN)/python scripts/model_card.py src/pickpoint/weights/starbl-yolo-synth.pt \
 	    --train-run runs/train/default-s20-320
 
