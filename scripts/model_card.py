@@ -47,7 +47,7 @@ def main() -> None:
     from pickpoint.eval.instances import Instances
     from pickpoint.models import PickpointYOLO
     from pickpoint.pipeline import HarvestPerception, PerceptionConfig
-    from pickpoint.pipeline.evaluate import score_results, synth_ground_truth
+    from pickpoint.pipeline.evaluate import pickable_intervals, score_results, synth_ground_truth
     from pickpoint.rgbd import fuse_rgbd, to_network_order
 
     weights = Path(args.weights)
@@ -80,12 +80,15 @@ def main() -> None:
         return float((sc.error_px <= 10).sum() / max(n_vis, 1))
 
     score_alone = score_results(results_alone, gts) if alone is not None else None
+    ci = pickable_intervals(results, gts)  # 95 %, frames resampled
     m = {
         "heldout_seed": args.heldout_seed,
         "frames": args.frames,
         "pickable_gt": n_gt,
         "pickable_precision": score.pickable_precision,
         "pickable_recall": score.pickable_recall,
+        "pickable_precision_ci95": ci["precision"],
+        "pickable_recall_ci95": ci["recall"],
         "all_precision": score.precision,
         "all_recall": score.recall,
         "median_px": score.median_px,
@@ -201,12 +204,13 @@ demonstration model: it has never seen a real greenhouse. Train on your own data
 ## Held-out results (seed {args.heldout_seed}, {args.frames} frames, {n_gt} pickable bunches)
 
 Whole pipeline as shipped (`HarvestPerception("default")`: {op_text}; IoU >= 0.5 matching;
-depth: 10th percentile in a 9x9 window at the point):
+depth: 10th percentile in a 9x9 window at the point; in brackets the 95 % bootstrap interval over
+the frames, `pickpoint.pipeline.evaluate.pickable_intervals`):
 
 | metric | value | target |
 |---|---|---|
-| pickable precision | {score.pickable_precision:.3f} | >= 0.9 |
-| pickable recall | {score.pickable_recall:.3f} | >= 0.9 |
+| pickable precision | {score.pickable_precision:.3f} ({ci["precision"][0]:.3f}-{ci["precision"][1]:.3f}) | >= 0.9 |
+| pickable recall | {score.pickable_recall:.3f} ({ci["recall"][0]:.3f}-{ci["recall"][1]:.3f}) | >= 0.9 |
 | picking point, median error | {score.median_px:.2f} px | |
 | picking point 3D, median error | {score.median_mm:.2f} mm (90th pct {m["p90_mm"] or float("nan"):.1f} mm, {score.error_mm.size} points) | <= 10 mm |
 | PCK@10 px (labelled visible picking points found within 10 px) | {m["pipeline_pck10"]:.3f} | reported |

@@ -19,7 +19,10 @@ from pickpoint.eval.instances import Instances
 from pickpoint.eval.matching import detection_counts, match_instances
 from pickpoint.pipeline.result import HarvestResult
 
-__all__ = ["synth_ground_truth", "result_instances", "HarvestScore", "score_results"]
+__all__ = [
+    "synth_ground_truth", "result_instances", "HarvestScore", "score_results",
+    "pickable_intervals", "rate_intervals",
+]  # fmt: skip
 
 
 def synth_ground_truth(frame) -> Instances:
@@ -90,3 +93,53 @@ def score_results(
                 )
     return HarvestScore(pick.precision, pick.recall, allc.precision, allc.recall,
                         np.asarray(px), np.asarray(mm))  # fmt: skip
+
+
+def pickable_intervals(
+    results: Sequence[HarvestResult],
+    ground_truth: Sequence[Instances],
+    pickable_id: int = 0,
+    confidence: float = 0.95,
+    n_resamples: int = 2000,
+    seed: int = 0,
+) -> dict[str, tuple[float, float]]:
+    """Bootstrap intervals of pickable precision and recall over frames: ``{"precision":
+    (low, high), "recall": (low, high)}`` at ``confidence``; the frames' pickable counts
+    (matched as in :func:`score_results`) through :func:`rate_intervals`."""
+    if len(results) != len(ground_truth):
+        raise ValueError(f"{len(results)} results for {len(ground_truth)} ground-truth frames")
+    counts = []
+    for r, g in zip(results, ground_truth, strict=True):
+        c = detection_counts([result_instances(r)], [g], conf=0.0, class_ids=[pickable_id])
+        counts.append((c.tp, c.fp, c.fn))
+    return rate_intervals(np.asarray(counts, np.float64).reshape(-1, 3), confidence,
+                          n_resamples, seed)  # fmt: skip
+
+
+def rate_intervals(
+    counts: np.ndarray, confidence: float = 0.95, n_resamples: int = 2000, seed: int = 0
+) -> dict[str, tuple[float, float]]:
+    """Percentile-bootstrap intervals (``scipy.stats.bootstrap``) of precision and recall from
+    (F, 3) per-frame TP, FP, FN counts, the frames resampled as units (the bunches of one frame
+    stay together). Each resample's rate is its summed TP over summed TP + FP (precision) or
+    TP + FN (recall), as the point estimate is computed; a resample without a denominator
+    counts 0. One frame: the point estimate twice. Deterministic for a given ``seed``."""
+    from scipy.stats import bootstrap
+
+    counts = np.asarray(counts, np.float64).reshape(-1, 3)
+
+    def rate(tp: np.ndarray, other: np.ndarray, axis: int = -1) -> np.ndarray:
+        t, o = np.sum(tp, axis=axis), np.sum(other, axis=axis)
+        return np.divide(t, t + o, out=np.zeros_like(t, dtype=np.float64), where=t + o > 0)
+
+    out = {}
+    for name, col in (("precision", 1), ("recall", 2)):
+        if len(counts) < 2:
+            v = float(rate(counts[:, 0], counts[:, col]))
+            out[name] = (v, v)
+            continue
+        res = bootstrap((counts[:, 0], counts[:, col]), rate, paired=True, vectorized=True,
+                        confidence_level=confidence, n_resamples=n_resamples,
+                        method="percentile", rng=np.random.default_rng(seed))  # fmt: skip
+        out[name] = (float(res.confidence_interval.low), float(res.confidence_interval.high))
+    return out
