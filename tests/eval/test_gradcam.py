@@ -212,10 +212,12 @@ def test_target_is_the_detection_class_logit_at_its_anchor(starbl):
 
 def test_trained_model_matches_predict_and_looks_at_its_box(shipped):
     model, frame = shipped
+    from pickpoint.models.checkpoints import trained_imgsz
     from pickpoint.rgbd.encodings import encoding_of_model
 
     x = encoding_of_model(model).encode(frame.registered(), 300.0, 1000.0)
-    res = model.predict(x, imgsz=256, conf=0.25, verbose=False)[0]  # predict first: fused
+    size = trained_imgsz(model)  # GradCAM's default size: the checkpoint's training size
+    res = model.predict(x, imgsz=size, conf=0.25, verbose=False)[0]  # predict first: fused
     cam = GradCAM(model, frame)
     dets = cam.detections(conf=0.25)
     assert len(dets) == len(res.boxes) >= 2
@@ -226,8 +228,8 @@ def test_trained_model_matches_predict_and_looks_at_its_box(shipped):
     d = dets[0]
     area = (d.xyxy[2] - d.xyxy[0]) * (d.xyxy[3] - d.xyxy[1]) / (640 * 480)
     # The map's mass concentrates in the box: over twice the share a uniform map would put
-    # there (0.33 vs 0.14 on this frame). Its single brightest pixel need not lie in the box:
-    # with the stage-3 weights it lies outside for the best detection of 3 of the first 4
+    # there (0.41 vs 0.03 on this frame with the stage-4 weights). Its single brightest pixel
+    # need not lie in the box: it lies outside for the best detection of 1 of the first 4
     # held-out frames, so ``peak_in_box`` is reported, not asserted; the peak is a pixel.
     assert best.box_share > 2 * area
     px, py = best.peak_xy

@@ -231,11 +231,11 @@ def test_trained_imgsz_reads_the_training_arguments():
     assert trained_imgsz(SimpleNamespace(ckpt={"train_args": {"imgsz": None}})) == 640
     assert trained_imgsz(SimpleNamespace(ckpt=None), default=320) == 320
     assert trained_imgsz(object()) == 640
-    assert trained_imgsz(_shipped_model()) == 256
+    assert trained_imgsz(_shipped_model()) == 320  # stage 4 of docs/default-model-command.txt
 
 
 def _shipped_model():
-    """The shipped StarBL-YOLO as Ultralytics loads it (trained at 256 px)."""
+    """The shipped StarBL-YOLO as Ultralytics loads it (its last stage trained at 320 px)."""
     from pickpoint.models import PickpointYOLO
     from pickpoint.pipeline.weights import default_weights
 
