@@ -59,6 +59,9 @@ def main() -> None:
             for k in ("encode", "model", "post", "3d"):
                 stages[k].append(res.timings_ms[k])
     med = {k: statistics.median(v) for k, v in stages.items()}
+    second = getattr(perceive.method, "second_look", None)
+    look = ("the second look (docs/second-look.md) on every candidate" if second is not None
+            else "no second look (the model has none)")  # fmt: skip
     r, p = statistics.median(ref_ms), statistics.median(pipe_ms)
     print(f"reference {r:.1f} ms, pipeline {p:.1f} ms, ratio {p / r:.3f}; stages {med}")
     lines = [
@@ -71,6 +74,10 @@ def main() -> None:
         f"{1000 / r:.1f} |",
         f"| pickpoint pipeline: load colour + depth, encode, model, post, 3D | {p:.1f} | "
         f"{1000 / p:.1f} |",
+        "",
+        f"The pipeline runs its default backend (`{perceive.backend}`; the reference is "
+        'Ultralytics\' torch path, the backends compared in "Inference backends" below); '
+        f"`post` includes {look}.",
         "",
         f"Ratio pipeline / reference: **{p / r:.3f}** (target <= 1.10).",
         "",
