@@ -38,7 +38,6 @@ __all__ = [
     "parse_head_output",
     "resolve_layers",
     "to_tensor",
-    "train_imgsz",
 ]
 
 
@@ -274,9 +273,3 @@ def resolve_layers(model: Any, layer: int | Sequence[int] | None = None) -> tupl
     if not out:
         raise ConfigError("give at least one layer index")
     return tuple(dict.fromkeys(out))
-
-
-def train_imgsz(model: Any) -> int:
-    args = (getattr(model, "ckpt", None) or {}).get("train_args", {})
-    size = args.get("imgsz", 640) if isinstance(args, dict) else 640
-    return int(size[0] if isinstance(size, list | tuple) else size)

@@ -61,6 +61,7 @@ from pickpoint.eval._gradcam_detection import (
     select,
 )
 from pickpoint.eval._gradcam_io import resolve_layers
+from pickpoint.models.checkpoints import trained_imgsz
 from pickpoint.rgbd.encode import FAR_MM, NEAR_MM
 
 __all__ = [
@@ -196,7 +197,7 @@ class GradCAM:
             self.image_rgb = io.display_rgb(x, enc)
         else:
             self.image_rgb = np.ascontiguousarray(np.asarray(image)[..., :3])
-        size = int(imgsz or io.train_imgsz(model))
+        size = int(imgsz or trained_imgsz(model))
         if size < 32:
             raise ConfigError(f"imgsz must be at least 32 pixels, got {size}")
         p = next(net.parameters())
