@@ -28,9 +28,9 @@ def training_record(run: Path, weights: Path) -> tuple[str, dict[str, object]]:
 
     from pickpoint.models.checkpoints import load_checkpoint_dict
 
-    ckpt = load_checkpoint_dict(weights)
-    args = ckpt.get("train_args") if isinstance(ckpt, dict) else None
+    ckpt = load_checkpoint_dict(weights)  # always a dict (it refuses anything else)
+    args = ckpt.get("train_args")
     text = yaml.safe_dump(dict(args), sort_keys=False) if args else "(n/a)"
-    results = (ckpt.get("train_results") if isinstance(ckpt, dict) else None) or {}
+    results = ckpt.get("train_results") or {}
     last = {k: (v[-1] if isinstance(v, list) and v else v) for k, v in results.items()}
     return text, last

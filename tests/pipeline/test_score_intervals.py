@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pickpoint.errors import ShapeError
 from pickpoint.eval.instances import Instances
 from pickpoint.pipeline.evaluate import pickable_intervals, rate_intervals
 from tests.pipeline._result_samples import single_point_result
@@ -44,5 +45,5 @@ def test_pickable_intervals_count_frames_like_score_results():
     ci = pickable_intervals([single_point_result()] * 2, [gt, empty])
     assert ci == rate_intervals(np.array([[2, 0, 0], [0, 2, 0]]))
     assert ci["precision"] == (0.0, 1.0)
-    with pytest.raises(ValueError, match="2 results for 1 ground-truth frames"):
+    with pytest.raises(ShapeError, match="2 results for 1 ground-truth frames"):
         pickable_intervals([single_point_result()] * 2, [gt])

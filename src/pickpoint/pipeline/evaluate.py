@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pickpoint.errors import ShapeError
 from pickpoint.eval.instances import Instances
 from pickpoint.eval.matching import detection_counts, match_instances
 from pickpoint.pipeline.result import HarvestResult
@@ -107,7 +108,7 @@ def pickable_intervals(
     (low, high), "recall": (low, high)}`` at ``confidence``; the frames' pickable counts
     (matched as in :func:`score_results`) through :func:`rate_intervals`."""
     if len(results) != len(ground_truth):
-        raise ValueError(f"{len(results)} results for {len(ground_truth)} ground-truth frames")
+        raise ShapeError(f"{len(results)} results for {len(ground_truth)} ground-truth frames")
     counts = []
     for r, g in zip(results, ground_truth, strict=True):
         c = detection_counts([result_instances(r)], [g], conf=0.0, class_ids=[pickable_id])
