@@ -18,8 +18,10 @@ def _color(frame_files):
 
 
 def test_settings_default_view(client):
+    # the fake's method cannot say which threshold it applies: conf_source null
     assert client.get("/v1/settings").json() == {
-        "working_distance_m": [0.3, 1.0], "conf": 0.4, "method": "starbl", "ordering": "nearest",
+        "working_distance_m": [0.3, 1.0], "conf": 0.4, "conf_source": None, "method": "starbl",
+        "ordering": "nearest",
     }  # fmt: skip
 
 
@@ -29,8 +31,8 @@ def test_put_settings_changes_the_perception_and_is_logged(make_client, frame_fi
         r = client.put("/v1/settings", json={"conf": 0.6, "working_distance_m": [0.25, 0.8],
                                              "ordering": "top_down"})  # fmt: skip
     assert r.status_code == 200, r.text
-    assert r.json() == {"working_distance_m": [0.25, 0.8], "conf": 0.6, "method": "starbl",
-                        "ordering": "top_down"}  # fmt: skip
+    assert r.json() == {"working_distance_m": [0.25, 0.8], "conf": 0.6, "conf_source": None,
+                        "method": "starbl", "ordering": "top_down"}  # fmt: skip
     assert client.get("/v1/settings").json()["conf"] == 0.6
     logged = [rec.getMessage() for rec in caplog.records if "settings changed" in rec.getMessage()]
     assert len(logged) == 1 and "conf" in logged[0] and "0.6" in logged[0]

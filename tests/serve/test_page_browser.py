@@ -177,6 +177,11 @@ def test_operator_page_end_to_end(service, page, scene, tmp_path):
     page.locator(tid("settings-toggle")).click()
     expect(page.locator(tid("settings-panel"))).to_be_visible()
     expect(page.locator(tid("setting-conf"))).not_to_have_value("")
+    # the shipped model's own calibrated threshold, shown with its source
+    calibrated = _get(service, "/v1/settings")
+    assert calibrated["conf_source"] == "model"
+    expect(page.locator(tid("setting-conf-source"))).to_contain_text("model's own")
+    expect(page.locator(tid("settings-conf-model"))).to_be_disabled()
     page.locator(tid("setting-conf")).fill("1.5")
     page.locator(tid("settings-apply")).click()
     expect(page.locator(tid("settings-error"))).to_contain_text("conf")
@@ -186,6 +191,21 @@ def test_operator_page_end_to_end(service, page, scene, tmp_path):
     expect(page.locator(tid("settings-message"))).to_contain_text("Saved")
     expect(page.locator(tid("settings-error"))).to_be_empty()
     assert _get(service, "/v1/settings")["conf"] == pytest.approx(0.55)
+    assert _get(service, "/v1/settings")["conf_source"] == "method_options"
+    expect(page.locator(tid("setting-conf-source"))).to_contain_text("set here")
+    # another setting alone leaves the threshold as it is; the button goes back to the model's
+    page.locator(tid("setting-ordering")).select_option("top_down")
+    with page.expect_response(lambda r: r.url.endswith("/v1/settings")
+                              and r.request.method == "PUT") as put:  # fmt: skip
+        page.locator(tid("settings-apply")).click()
+    assert "conf" not in json.loads(put.value.request.post_data)  # unchanged: not sent
+    now = _get(service, "/v1/settings")
+    assert now["ordering"] == "top_down" and now["conf"] == pytest.approx(0.55)
+    page.locator(tid("settings-conf-model")).click()
+    expect(page.locator(tid("setting-conf-source"))).to_contain_text("model's own")
+    back = _get(service, "/v1/settings")
+    assert (back["conf"], back["conf_source"]) == (calibrated["conf"], "model")
+    expect(page.locator(tid("setting-conf"))).to_have_value(str(calibrated["conf"]))
 
     # tablet ergonomics: touch targets of 48 px or more, base font of 18 px or more
     sizes = page.evaluate(

@@ -244,7 +244,7 @@ def create_app(
         )
         try:
             frame, config, rig, T = await uploads.read_perceive_form(
-                form, engine.config, settings.max_pixels
+                form, engine.config, settings.max_pixels, engine.method_of
             )
         finally:
             await form.close()
@@ -287,21 +287,27 @@ def create_app(
         return {"loaded": engine.describe(), "methods": method_names(), "weights": shipped,
                 "configured_weights": Path(str(settings.weights)).name}  # fmt: skip
 
+    def view() -> dict[str, Any]:
+        """The settings document; ``conf`` is the loaded method's final threshold."""
+        return settings_view(engine.config, engine.describe()["method"], engine.operating_point())
+
     @v1.get("/settings")
     async def get_settings() -> dict[str, Any]:
-        """``{"working_distance_m": [near, far], "conf", "method", "ordering"}``."""
-        return settings_view(engine.config, engine.describe()["method"])
+        """``{"working_distance_m": [near, far], "conf", "conf_source", "method", "ordering"}``."""
+        return view()
 
     @v1.put("/settings", openapi_extra=_SETTINGS_BODY)
     async def put_settings(request: Request) -> dict[str, Any]:
         """Change settings (any subset of the keys); 422 naming a refused one."""
         data = await _json_body(request)
-        before = settings_view(engine.config, engine.describe()["method"])
-        new = apply_settings(engine.config, data)
+        before = view()
+        new = apply_settings(engine.config, data, engine.method_of)
         if new.method != engine.config.method:
             await engine.prepare_method(new)
+            # again, with the new method loaded: its threshold option, over its model's own
+            new = apply_settings(engine.config, data, engine.method_of)
         engine.set_config(new)
-        after = settings_view(new, engine.describe()["method"])
+        after = view()
         changed = {k: (before[k], after[k]) for k in after if before[k] != after[k]}
         log.info("settings changed by %s: %s", request.client.host if request.client else "?",
                  changed or "nothing")  # fmt: skip
@@ -311,8 +317,7 @@ def create_app(
     async def session_start() -> dict[str, Any]:
         """Open a harvest session (409 while one is active)."""
         info = engine.describe()
-        view = settings_view(engine.config, info["method"])
-        await asyncio.to_thread(sessions.start, info["method"] or "unknown", info["model"], view)
+        await asyncio.to_thread(sessions.start, info["method"] or "unknown", info["model"], view())
         return await asyncio.to_thread(sessions.state)
 
     @v1.post("/session/stop")
@@ -377,7 +382,8 @@ _SETTINGS_BODY = {"requestBody": {"required": True, "content": {"application/jso
     "properties": {
         "working_distance_m": {"type": "array", "items": {"type": "number"}, "minItems": 2,
                                "maxItems": 2},
-        "conf": {"type": "number", "minimum": 0, "maximum": 1},
+        "conf": {"description": "final threshold of the loaded method; \"model\": its own",
+                 "oneOf": [{"type": "number", "minimum": 0, "maximum": 1}, {"const": "model"}]},
         "method": {"type": ["string", "null"]},
         "ordering": {"type": "string"},
     },

@@ -10,13 +10,24 @@ from __future__ import annotations
 
 import ipaddress
 import os
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 from pickpoint.errors import ConfigError
 from pickpoint.pipeline.config import PerceptionConfig
 
-__all__ = ["DEFAULT_STATE_DIR", "TOKEN_ENV", "ServeConfig", "is_loopback"]
+__all__ = [
+    "DEFAULT_STATE_DIR",
+    "MODEL_THRESHOLD",
+    "SETTING_KEYS",
+    "TOKEN_ENV",
+    "ServeConfig",
+    "apply_settings",
+    "is_loopback",
+    "settings_view",
+]
 
 #: Environment variable holding the bearer token when ``--token`` is not given.
 TOKEN_ENV = "PICKPOINT_TOKEN"
@@ -123,30 +134,58 @@ class ServeConfig:
 
 #: The run-time settings of ``GET/PUT /v1/settings`` and the ``settings`` form field.
 SETTING_KEYS = ("working_distance_m", "conf", "method", "ordering")
+#: The ``conf`` value that removes the threshold override: back to the model's own threshold.
+MODEL_THRESHOLD = "model"
+
+#: ``method_of(config)``: the method that runs ``config`` (a loaded method object, or a method
+#: class when not loaded yet), or ``None`` when unknown (:meth:`.engine.Engine.method_of`).
+MethodLookup = Callable[[PerceptionConfig], Any]
 
 
-def settings_view(config: PerceptionConfig, method: str | None = None) -> dict:
-    """The settings document of ``config``: working distance in metres, ``conf``, ``method``
-    (``method`` when the config names none: the loaded one), ``ordering``."""
+def settings_view(
+    config: PerceptionConfig,
+    method: str | None = None,
+    operating_point: tuple[float, str] | None = None,
+) -> dict:
+    """The settings document of ``config``: working distance in metres, ``conf`` and
+    ``conf_source``, ``method`` (``method`` when the config names none: the loaded one),
+    ``ordering``.
+
+    ``conf`` is the final threshold of the loaded method, ``operating_point`` =
+    ``Method.operating_point(config)`` (a score in [0, 1] and ``"model"``, ``"method_options"``
+    or ``"conf"``); without one (no model loaded yet), ``PerceptionConfig.conf`` and a
+    ``conf_source`` of ``None``.
+    """
+    conf, source = (config.conf, None) if operating_point is None else operating_point
     return {
         "working_distance_m": [config.near_mm / 1000.0, config.far_mm / 1000.0],
-        "conf": config.conf,
+        "conf": conf,
+        "conf_source": source,
         "method": config.method or method,
         "ordering": config.ordering,
     }
 
 
-def apply_settings(config: PerceptionConfig, data: object) -> PerceptionConfig:
+def apply_settings(
+    config: PerceptionConfig, data: object, method_of: MethodLookup | None = None
+) -> PerceptionConfig:
     """``config`` with the settings in ``data`` (a mapping of :data:`SETTING_KEYS`) applied,
     validated by :class:`PerceptionConfig` itself.
 
+    ``conf`` is the final threshold of the method (docs/serve.md, "Settings"): a number sets
+    ``PerceptionConfig.conf`` and, where the method has a ``threshold_option`` (starbl and ctd
+    ``min_score``, tmppd and scm ``min_conf``), that entry of ``method_options``;
+    :data:`MODEL_THRESHOLD` removes the entry (back to the model's calibrated threshold,
+    ``PerceptionConfig.conf`` unchanged). A change of ``method`` drops the old method's
+    threshold option (an override for one model does not carry to another) and writes a
+    ``conf`` of the same change under the new method's name. ``method_of`` says which method
+    runs a config; without it only ``PerceptionConfig.conf`` changes.
+
     Raises:
         ConfigError: unknown key, a working distance that is not ``[near, far]`` metres, an
-            unknown method, or any value :class:`PerceptionConfig` refuses; the message starts
-            with the setting's name.
+            unknown method, or any value :class:`PerceptionConfig` or the method's options
+            refuse; the message starts with the setting's name.
     """
-    from dataclasses import replace
-
     from pickpoint.pipeline.methods import method_names
 
     if not isinstance(data, dict):
@@ -177,14 +216,63 @@ def apply_settings(config: PerceptionConfig, data: object) -> PerceptionConfig:
                 f"method: unknown method {name!r}; choose one of {', '.join(method_names())}"
             )
         changes["method"] = name
-    for key in ("conf", "ordering"):
-        if key in data:
-            changes[key] = data[key]
+    if "conf" in data:
+        conf = data["conf"]
+        if isinstance(conf, str) and conf != MODEL_THRESHOLD:
+            raise ConfigError(
+                f"conf: expected a number in [0, 1] or {MODEL_THRESHOLD!r} (the model's own "
+                f"threshold), got {conf!r}"
+            )
+        if conf != MODEL_THRESHOLD:
+            changes["conf"] = conf
+    if "ordering" in data:
+        changes["ordering"] = data["ordering"]
     try:
-        return replace(config, **changes)
+        new = replace(config, **changes)
     except ConfigError as exc:
         text = str(exc)
         if "near_mm" in text or "far_mm" in text:
             raise ConfigError(f"working_distance_m: {text} (millimetres)") from None
         key = next((k for k in ("conf", "ordering", "method") if k in text), "settings")
         raise ConfigError(f"{key}: {text}") from None
+    if method_of is None:
+        return new
+    return _with_threshold(config, new, data, method_of)
+
+
+def _with_threshold(
+    config: PerceptionConfig, new: PerceptionConfig, data: dict, method_of: MethodLookup
+) -> PerceptionConfig:
+    """``new`` (``config`` with ``data`` applied) with the threshold override of
+    :func:`apply_settings` in its ``method_options``, checked by the method that runs it."""
+    before = method_of(config)
+    after = method_of(new) if new.method != config.method else before
+    # naming the loaded method (``starbl`` for the model's own StarBL) is no change of method
+    names = {getattr(m, "name", None) for m in (before, after)}
+    changed = after is not before and (len(names) > 1 or None in names)
+    old_name = getattr(before, "threshold_option", None)
+    name = getattr(after, "threshold_option", None)
+    given = dict(new.method_options or {})
+    opts = dict(given)
+    if changed and old_name:
+        opts.pop(old_name, None)
+    if "conf" in data and name:
+        if data["conf"] == MODEL_THRESHOLD:
+            opts.pop(name, None)
+        else:
+            opts[name] = float(data["conf"])
+    if opts != given:
+        new = replace(new, method_options=opts or None)
+    if after is None or not (changed or opts != given):
+        return new
+    from pickpoint.pipeline.methods import options_from_mapping
+
+    try:
+        if isinstance(after, type):  # not loaded yet: the options alone, as its constructor
+            if getattr(after, "options_cls", None) is not None:
+                options_from_mapping(after.options_cls, opts, after.name)
+        elif callable(getattr(after, "operating_point", None)):
+            after.operating_point(new)  # reads the options over the model's own
+    except ConfigError as exc:
+        raise ConfigError(f"{'conf' if 'conf' in data else 'method'}: {exc}") from None
+    return new

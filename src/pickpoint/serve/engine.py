@@ -9,8 +9,9 @@ are refused at once with :class:`QueueFullError` (HTTP 503 with ``Retry-After``)
 piling up latency and memory.
 
 Per-request settings (``settings`` form field) are applied in the worker thread, around the
-one call, and restored after it; a different ``method`` uses (and caches) another perception
-built by the same factory.
+one call, and restored after it (the method reads its options again both times,
+:meth:`Method.reconfigure <pickpoint.pipeline.methods.Method.reconfigure>`); a different
+``method`` uses (and caches) another perception built by the same factory.
 """
 
 from __future__ import annotations
@@ -60,6 +61,17 @@ def default_factory(
         )
 
     return build
+
+
+def _reconfigure(method: Any, config: PerceptionConfig) -> None:
+    """Give ``method`` the settings ``config``: :meth:`Method.reconfigure
+    <pickpoint.pipeline.methods.Method.reconfigure>` (which also reads its options again),
+    else (an object that is no pickpoint method, e.g. a test's fake) its ``config``."""
+    reconfigure = getattr(method, "reconfigure", None)
+    if callable(reconfigure):
+        reconfigure(config)
+    else:
+        method.config = config
 
 
 def _method_name(perception: Any) -> str | None:
@@ -131,6 +143,30 @@ class Engine:
             "point_names": list(getattr(p, "point_names", ())),
         }
 
+    def method_of(self, config: PerceptionConfig) -> Any | None:
+        """The method that runs ``config``: the loaded perception's method object when that
+        perception is built, else the registered class of ``config.method``; ``None`` while
+        the model's own method (``config.method`` null) is not loaded yet."""
+        p = self._perceptions.get(config.method)
+        if p is None and config.method is not None:
+            p = next((q for q in list(self._perceptions.values())  # the worker may add one
+                      if _method_name(q) == config.method), None)  # fmt: skip
+        if p is not None:
+            return getattr(p, "method", None)
+        if config.method is None:
+            return None
+        from pickpoint.pipeline.methods import get_method
+
+        return get_method(config.method)
+
+    def operating_point(self) -> tuple[float, str] | None:
+        """``(threshold, source)`` the loaded method applies under the current settings
+        (:meth:`Method.operating_point <pickpoint.pipeline.methods.Method.operating_point>`);
+        ``None`` before a model is loaded or for a method that cannot say."""
+        p = self.perception
+        answer = getattr(getattr(p, "method", None), "operating_point", None)
+        return answer(self.config) if callable(answer) else None
+
     def set_config(self, config: PerceptionConfig) -> None:
         """Make ``config`` the settings of every later call (a new method loads on first use,
         in the worker thread: a ``PUT /v1/settings`` waits for it)."""
@@ -175,18 +211,18 @@ class Engine:
             overrides["T_base_camera"] = T_base_camera
         method = getattr(p, "method", None)
         method_saved = getattr(method, "config", None)
+        if method_saved is not None:  # first: a refused option raises before anything changed
+            _reconfigure(method, config)
         for name, value in overrides.items():
             saved[name] = getattr(p, name, None)
             setattr(p, name, value)
-        if method_saved is not None:
-            method.config = config
         try:
             return p(frame, frame_id=frame_id)
         finally:
             for name, value in saved.items():
                 setattr(p, name, value)
             if method_saved is not None:
-                method.config = method_saved
+                _reconfigure(method, method_saved)
 
     async def perceive(
         self,

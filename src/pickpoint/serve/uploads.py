@@ -340,9 +340,12 @@ def parse_hand_eye(text: str, field: str = "hand_eye") -> np.ndarray:
     return check_rigid_transform(data, f"form field {field!r}: T_base_camera")
 
 
-async def read_perceive_form(form: Any, base: PerceptionConfig, max_pixels: int) -> tuple:
+async def read_perceive_form(
+    form: Any, base: PerceptionConfig, max_pixels: int, method_of: Any = None
+) -> tuple:
     """The frame, per-request settings, rig and hand-eye of a ``/v1/perceive`` form
-    (``UploadFile`` parts for the files, text for the rest)."""
+    (``UploadFile`` parts for the files, text for the rest); ``method_of`` as for
+    :func:`~pickpoint.serve.config.apply_settings` (``conf`` moves the method's threshold)."""
     from pickpoint.rgbd import RGBDFrame
 
     unknown = sorted(k for k in form if k not in FILE_FIELDS + TEXT_FIELDS)
@@ -378,7 +381,7 @@ async def read_perceive_form(form: Any, base: PerceptionConfig, max_pixels: int)
             data = json.loads(texts["settings"])
         except ValueError:
             raise ConfigError("settings: the form field is not valid JSON") from None
-        config = apply_settings(base, data)
+        config = apply_settings(base, data, method_of)
     rig = parse_rig(texts["rig"]) if "rig" in texts else None
     T = parse_hand_eye(texts["hand_eye"]) if "hand_eye" in texts else None
     if "rgbd" in files:

@@ -15,6 +15,7 @@ from pickpoint.pipeline.methods.base import (
     get_method,
     method_for_model,
     method_names,
+    options_from_mapping,
     register_method,
 )
 
@@ -26,5 +27,6 @@ __all__ = [
     "get_method",
     "method_for_model",
     "method_names",
+    "options_from_mapping",
     "register_method",
 ]

@@ -168,6 +168,11 @@ class Method(ABC):
         cites: the seed sections implemented, for docs and errors.
         needs_frame: when True, ``predict`` and ``postprocess`` also get the frame's colour,
             depth and rig as a :class:`FrameInputs` (keyword ``frame``).
+        options_cls: the options dataclass read from ``PerceptionConfig.method_options`` into
+            ``self.options`` (again at each :meth:`reconfigure`); ``None``: no options.
+        threshold_option: the option holding the threshold of the final targets
+            (``"min_score"``), ``None`` when only ``PerceptionConfig.conf`` is;
+            :meth:`operating_point` says which applies (docs/serve.md, "Settings").
 
     Args:
         config: the pipeline's :class:`~pickpoint.pipeline.PerceptionConfig`.
@@ -180,10 +185,72 @@ class Method(ABC):
     task: ClassVar[str] = "pose"
     cites: ClassVar[str] = ""
     needs_frame: ClassVar[bool] = False
+    options_cls: ClassVar[type | None] = None
+    threshold_option: ClassVar[str | None] = None
 
     def __init__(self, config: PerceptionConfig, names: dict[int, str]) -> None:
         self.config = config
         self.names = dict(names)
+        #: the ``method_options`` the checked model carries (its YAML's), and whose they are
+        self._carried: dict[str, Any] = {}
+        self._carried_from = ""
+        if self.options_cls is not None:
+            self.options = self._parse_options(config)
+
+    def _parse_options(self, config: PerceptionConfig) -> Any:
+        """``options_cls`` from ``config.method_options`` over the options the model carries
+        (the config's values win); refused values raise the messages of
+        :func:`options_from_mapping` and of :meth:`carried_options`."""
+        cls, carried = self.options_cls, getattr(self, "_carried", None)
+        given = dict(getattr(config, "method_options", None) or {})
+        options = options_from_mapping(cls, given, self.name)
+        if not carried:
+            return options
+        try:
+            return options_from_mapping(cls, {**carried, **given}, self.name)
+        except ConfigError as exc:
+            whose = getattr(self, "_carried_from", "")
+            raise ConfigError(f"{whose}: method_options of the model: {exc}") from None
+
+    def reconfigure(self, config: PerceptionConfig) -> None:
+        """Run with ``config`` from now on: set :attr:`config` and read ``self.options`` again
+        from its ``method_options``, over the operating point the model carries (as
+        :meth:`check_model` did). All or nothing: a refused option raises
+        :class:`~pickpoint.errors.ConfigError` (the message a constructor gives) and leaves
+        the method as it was. The service swaps settings per call with it (docs/serve.md).
+        Facts computed once (``pickable_ids``) and models an option names (scm's
+        ``branch_model``, loaded on first use) are not redone."""
+        options = self._parse_options(config) if self.options_cls is not None else None
+        self.config = config
+        if options is not None:
+            self.options = options
+
+    def operating_point(self, config: PerceptionConfig | None = None) -> tuple[float, str]:
+        """The threshold applied to the final targets (a score in [0, 1]) and where it comes
+        from: ``"model"`` (the model's own calibrated value: carried in its YAML's
+        ``method_options``, or a second look's stored ``min_score``), ``"method_options"``
+        (the config's ``method_options`` set :attr:`threshold_option`) or ``"conf"``
+        (``PerceptionConfig.conf``).
+
+        Args:
+            config: the settings to answer for (options read as :meth:`reconfigure` would,
+                nothing changed); ``None``: the method's own :attr:`config`.
+        """
+        if config is None:
+            config, options = self.config, getattr(self, "options", None)
+        else:
+            options = self._parse_options(config) if self.options_cls is not None else None
+        return self._operating_point(config, options)
+
+    def _operating_point(self, config: PerceptionConfig, options: Any) -> tuple[float, str]:
+        """:meth:`operating_point` for ``config`` and its parsed ``options``: the option
+        :attr:`threshold_option` when set (by the config, else by the model), else ``conf``."""
+        name = self.threshold_option
+        value = None if name is None or options is None else getattr(options, name, None)
+        if value is None:
+            return float(config.conf), "conf"
+        given = getattr(config, "method_options", None) or {}
+        return float(value), ("method_options" if given.get(name) is not None else "model")
 
     @functools.cached_property
     def pickable_ids(self) -> tuple[int, ...]:
@@ -214,6 +281,8 @@ class Method(ABC):
         carried = yaml.get("method_options") if isinstance(yaml, dict) else None
         if not (isinstance(carried, dict) and carried):
             return None
+        if options_cls is self.options_cls:  # kept for :meth:`reconfigure`
+            self._carried, self._carried_from = dict(carried), model_name
         given = getattr(self.config, "method_options", None) or {}
         try:
             return options_from_mapping(options_cls, {**carried, **given}, self.name)

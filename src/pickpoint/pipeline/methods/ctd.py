@@ -202,10 +202,8 @@ class CTD(Method):
     task = "detect"
     cites = "seed 002 §2.2.2-2.2.5, §2.4"
     needs_frame: ClassVar[bool] = True
-
-    def __init__(self, config: Any, names: dict[int, str]) -> None:
-        super().__init__(config, names)
-        self.options = CTDOptions.from_mapping(getattr(config, "method_options", None))
+    options_cls = CTDOptions
+    threshold_option = "min_score"  # after Classness; None: PerceptionConfig.conf
 
     def check_model(self, model: Any, model_name: str) -> None:
         """Also take the operating point a trained model carries: its YAML's

@@ -111,10 +111,11 @@ class SCM(Method):
     task = "detect"
     cites = "seed 003 §3.2, §3.4"
     needs_frame: ClassVar[bool] = True
+    options_cls = SCMOptions
+    threshold_option = "min_conf"  # the fruit detector's score gate; None: PerceptionConfig.conf
 
     def __init__(self, config: Any, names: dict[int, str], segmenter: Any = None) -> None:
         super().__init__(config, names)
-        self.options = SCMOptions.from_mapping(getattr(config, "method_options", None))
         have = [k for k, v in self.names.items() if v == CLUSTER_NAME]
         self.cluster_class_id = have[0] if have else (max(self.names) + 1 if self.names else 1)
         self.fruit_ids = tuple(sorted(k for k in self.names if k != self.cluster_class_id))

@@ -12,8 +12,9 @@ docs/decisions.md "Second look"): the detector then runs with the low score gate
 ``candidate_conf``, a small network re-reads each candidate at full resolution around its
 picking point and predicts its class and a point offset, and its ``decision`` (points only,
 classify, or merge one bunch's class boxes; docs/second-look.md) makes the targets; the final
-threshold is the second look's ``min_score`` (chosen with it, stored in the checkpoint), not
-``PerceptionConfig.conf``. ``method_options: {second_look: false}`` runs the detector alone.
+threshold is the second look's ``min_score`` (chosen with it, stored in the checkpoint; option
+``min_score`` overrides it), not ``PerceptionConfig.conf``; :meth:`StarBL.operating_point` says
+which applies. ``method_options: {second_look: false}`` runs the detector alone.
 """
 
 from __future__ import annotations
@@ -24,12 +25,7 @@ from typing import Any
 import numpy as np
 
 from pickpoint.errors import ConfigError
-from pickpoint.pipeline.methods.base import (
-    Method,
-    MethodOutput,
-    options_from_mapping,
-    register_method,
-)
+from pickpoint.pipeline.methods.base import Method, MethodOutput, register_method
 
 __all__ = ["StarBL", "StarBLOptions"]
 
@@ -95,14 +91,15 @@ class StarBL(Method):
     primary_point = "cut"
     task = "pose"
     cites = "seed 000 §2.1.3, §2.2"
+    options_cls = StarBLOptions
+    threshold_option = "min_score"
 
     def __init__(self, config: Any, names: dict[int, str]) -> None:
         super().__init__(config, names)
-        self.options = options_from_mapping(
-            StarBLOptions, getattr(config, "method_options", None), "starbl"
-        )
-        #: the checkpoint's :class:`~pickpoint.models.second_look_runtime.SecondLook`, or None
+        #: the checkpoint's :class:`~pickpoint.models.second_look_runtime.SecondLook` in use
+        #: (None: the detector alone); ``_loaded_look``: the one loaded, used or not
         self.second_look = None
+        self._loaded_look = None
         self._look_ids: tuple[int, int] = (0, 1)  # (pickable, non-pickable), set with it
 
     def check_model(self, model: Any, model_name: str) -> None:
@@ -128,6 +125,28 @@ class StarBL(Method):
         pick_id = self.pickable_ids[0]
         self._look_ids = (pick_id, next(k for k in self.names if k != pick_id))
         self.second_look = SecondLook(state, backend_of(model), model_name, pick_id)
+        self._loaded_look = self.second_look
+
+    def reconfigure(self, config: Any) -> None:
+        """:meth:`Method.reconfigure`; option ``second_look`` switches the loaded second look
+        on or off (one not loaded by :meth:`check_model`, because the option was off then,
+        stays off)."""
+        super().reconfigure(config)
+        self.second_look = self._loaded_look if self.options.second_look else None
+
+    def _operating_point(self, config: Any, options: StarBLOptions) -> tuple[float, str]:
+        """With a second look: option ``min_score`` (``"method_options"``), else the one stored
+        with it, chosen on a calibration split (``"model"``, docs/second-look.md); without:
+        the detector's ``PerceptionConfig.conf`` (seed 000 §2.2), whatever ``min_score`` says."""
+        if options is self.options:
+            look = self.second_look
+        else:
+            look = self._loaded_look if options.second_look else None
+        if look is None:
+            return float(config.conf), "conf"
+        if options.min_score is not None:
+            return float(options.min_score), "method_options"
+        return float(look.min_score), "model"
 
     @property
     def batches(self) -> bool:

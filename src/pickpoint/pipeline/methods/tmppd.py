@@ -170,10 +170,8 @@ class TMPPD(Method):
     task = "pose"
     cites = "seed 001 §2.2, §3.5, Figs. 1, 13"
     needs_frame: ClassVar[bool] = True
-
-    def __init__(self, config: Any, names: dict[int, str]) -> None:
-        super().__init__(config, names)
-        self.options = TMPPDOptions.from_mapping(getattr(config, "method_options", None))
+    options_cls = TMPPDOptions
+    threshold_option = "min_conf"  # the detector's score gate; None: PerceptionConfig.conf
 
     @functools.cached_property
     def class_ids(self) -> dict[str, int]:

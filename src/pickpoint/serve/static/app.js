@@ -9,7 +9,8 @@
 
 (function () {
   const $ = (id) => document.getElementById(id);
-  const state = { token: "", lastFrameId: null, overlayUrl: null, ws: null, wsRetry: 1000 };
+  const state = { token: "", lastFrameId: null, overlayUrl: null, ws: null, wsRetry: 1000,
+                  settings: null };
   window.pickpoint = state; // for debugging in the browser console
 
   // ---- token --------------------------------------------------------------------------------
@@ -273,14 +274,24 @@
     }
   }
 
+  // where the method's final threshold ("conf") comes from (GET /v1/settings conf_source)
+  const CONF_SOURCES = {
+    model: "the model's own, calibrated",
+    method_options: "set here (the model's own is overridden)",
+    conf: "the model has none of its own",
+  };
+
   function fillSettings(s) {
     s = (s && s.settings) || s || {};
+    state.settings = s;
     const wd = s.working_distance_m || [];
     if (wd.length === 2) {
       $("setting-wd-lo").value = wd[0];
       $("setting-wd-hi").value = wd[1];
     }
     if (s.conf !== undefined) $("setting-conf").value = s.conf;
+    setText("setting-conf-source", CONF_SOURCES[s.conf_source] || "");
+    $("settings-conf-model").disabled = s.conf_source !== "method_options";
     ensureOption($("setting-method"), s.method);
     $("setting-method").value = s.method || "";
     ensureOption($("setting-ordering"), s.ordering);
@@ -312,14 +323,21 @@
 
   async function saveSettings(ev) {
     ev.preventDefault();
-    setText("settings-message", "");
-    setText("settings-error", "");
     const body = {
       working_distance_m: [numberOrRaw($("setting-wd-lo").value), numberOrRaw($("setting-wd-hi").value)],
-      conf: numberOrRaw($("setting-conf").value),
       method: $("setting-method").value || null,
       ordering: $("setting-ordering").value,
     };
+    // conf only when edited: sending the shown value back would turn the model's own
+    // threshold into an override (and carry it to a newly chosen method)
+    const conf = numberOrRaw($("setting-conf").value);
+    if (!state.settings || conf !== state.settings.conf) body.conf = conf;
+    await putSettings(body);
+  }
+
+  async function putSettings(body) {
+    setText("settings-message", "");
+    setText("settings-error", "");
     try {
       const s = await api("PUT", "/v1/settings", body);
       if (s) fillSettings(s);
@@ -402,6 +420,7 @@
     });
     $("settings-form").addEventListener("submit", saveSettings);
     $("settings-reload").addEventListener("click", loadSettings);
+    $("settings-conf-model").addEventListener("click", () => putSettings({ conf: "model" }));
     $("token-form").addEventListener("submit", (ev) => {
       ev.preventDefault();
       state.token = $("token-input").value.trim();
