@@ -14,6 +14,7 @@ from pickpoint.eval.second_look_train import (
     FrameCandidates,
     choose_min_score,
     class_ids,
+    collect,
     label_candidates,
     outputs_of,
     train,
@@ -170,7 +171,9 @@ def test_recalibrate_keeps_the_network_and_chooses_again(tiny_set, tmp_path, cap
                  "--calib-split", "test", "--out", str(again), "--recalibrate"]) == 0  # fmt: skip
     report = json.loads(again.with_suffix(".second-look.json").read_text())
     first = json.loads(trained.with_suffix(".second-look.json").read_text())
-    assert report["was"] == {"decision": first["decision"], "min_score": first["min_score"]}
+    assert report["was"] == {"decision": first["decision"], "min_score": first["min_score"],
+                             "tta": "none"}  # fmt: skip
+    assert report["tta"] == "none"  # kept from the checkpoint
     assert report["calibrated_on"].endswith("data.yaml:test")
     a = read_state(load_checkpoint_dict(trained))
     b = read_state(load_checkpoint_dict(again))
@@ -186,6 +189,43 @@ def test_recalibrate_keeps_the_network_and_chooses_again(tiny_set, tmp_path, cap
     assert main(["second-look", "--detector", str(tmp_path / "bare.pt"), "--data", str(tiny_set),
                  "--out", str(tmp_path / "x.pt"), "--recalibrate"]) == 2  # fmt: skip
     assert "bare.pt: carries no second look to recalibrate" in capsys.readouterr().err
+
+
+def test_flip_views_are_stored_and_kept_by_recalibration(tiny_set, tmp_path):
+    from pickpoint.models.checkpoints import load_checkpoint_dict
+    from pickpoint.models.second_look import read_state
+
+    out = tmp_path / "flip.pt"
+    assert main(["second-look", "--detector", str(default_weights()), "--data", str(tiny_set),
+                 "--out", str(out), "--epochs", "1", "--tta", "flip"]) == 0  # fmt: skip
+    report = json.loads(out.with_suffix(".second-look.json").read_text())
+    assert report["tta"] == "flip"
+    assert read_state(load_checkpoint_dict(out))["tta"] == "flip"
+    again = tmp_path / "again.pt"
+    assert main(["second-look", "--detector", str(out), "--data", str(tiny_set),
+                 "--out", str(again), "--recalibrate"]) == 0  # fmt: skip
+    assert read_state(load_checkpoint_dict(again))["tta"] == "flip"
+    plain = tmp_path / "plain.pt"
+    assert main(["second-look", "--detector", str(out), "--data", str(tiny_set),
+                 "--out", str(plain), "--recalibrate", "--tta", "none"]) == 0  # fmt: skip
+    assert read_state(load_checkpoint_dict(plain))["tta"] == "none"
+
+
+def test_collect_with_flip_views_fuses_the_mirror(tiny_set):
+    from pickpoint.eval.dataset import load_split
+    from pickpoint.models import PickpointYOLO
+    from pickpoint.models.flip_views import mirrored, two_view_candidates
+
+    det = PickpointYOLO(str(default_weights()))
+    split = load_split(tiny_set, "val")
+    frames = collect(det, split, 320, 32, channels=4, tta="flip")
+    img = split.read(0, 4)
+    res = det.predict([img, mirrored(img)], imgsz=320, conf=0.05, iou=0.7, verbose=False)
+    want = two_view_candidates(res[0], res[1], img.shape[1])
+    np.testing.assert_allclose(frames[0].cand.xyxy, want.xyxy, atol=1e-3)
+    np.testing.assert_allclose(frames[0].cand.conf, want.conf, atol=1e-5)
+    with pytest.raises(ConfigError, match="tta must be one of"):
+        collect(det, split, 320, 32, channels=4, tta="both")
 
 
 @pytest.mark.parametrize(

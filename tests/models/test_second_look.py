@@ -177,8 +177,18 @@ def test_read_state_reads_version_1_and_refuses_bad_decisions():
         read_state({CHECKPOINT_KEY: _state() | {"version": 1}})
     with pytest.raises(CheckpointError, match="decision 'vote'; expected one of"):
         read_state({CHECKPOINT_KEY: _state() | {"decision": "vote"}})
-    with pytest.raises(CheckpointError, match="version 3; this pickpoint reads versions 1 and 2"):
-        read_state({CHECKPOINT_KEY: _state() | {"version": 3}})
+    with pytest.raises(CheckpointError, match="version 4; this pickpoint reads versions 1 to 3"):
+        read_state({CHECKPOINT_KEY: _state() | {"version": 4}})
+
+
+def test_read_state_reads_version_2_without_a_mirror_view_and_checks_tta():
+    v2 = {k: v for k, v in _state().items() if k != "tta"} | {"version": 2}
+    assert read_state({CHECKPOINT_KEY: v2})["tta"] == "none"
+    assert read_state({CHECKPOINT_KEY: _state() | {"tta": "flip"}})["tta"] == "flip"
+    with pytest.raises(CheckpointError, match=r"version 3 must hold .*'tta'"):
+        read_state({CHECKPOINT_KEY: v2 | {"version": 3}})
+    with pytest.raises(CheckpointError, match="tta 'rotate'; expected one of"):
+        read_state({CHECKPOINT_KEY: _state() | {"tta": "rotate"}})
 
 
 def test_attach_round_trips_through_the_restricted_loader(tmp_path):

@@ -24,13 +24,13 @@ def _detector_only():
     return {"second_look": False}
 
 
-def _constant_look(tmp_path, bias, decision, min_score=0.4, name="look.pt"):
+def _constant_look(tmp_path, bias, decision, min_score=0.4, name="look.pt", tta="none"):
     net = build_net(4, 64)
     with torch.no_grad():
         last = net.head[-1]
         last.weight.zero_()
         last.bias.copy_(torch.tensor(bias, dtype=torch.float32))
-    state = make_state(net, 4, 64, min_score, decision, "constant test network")
+    state = make_state(net, 4, 64, min_score, decision, "constant test network", tta)
     return str(attach_second_look(default_weights(), tmp_path / name, state))
 
 
@@ -125,10 +125,44 @@ def test_a_batch_gives_the_frame_by_frame_results(tmp_path, frames):
         np.testing.assert_allclose(r.pick_xy, single.pick_xy, atol=1e-2)
 
 
+@pytest.mark.parametrize("backend", ["torch", "onnx"])
+def test_flip_views_give_the_fused_candidates_of_frame_and_mirror(tmp_path, frames, backend):
+    from pickpoint.models import PickpointYOLO
+    from pickpoint.models.flip_views import mirrored, two_view_candidates
+
+    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 0.0, 0.0], "points", 0.3, tta="flip")
+    hp = HarvestPerception(weights, backend=backend)
+    assert hp.method.tta == "flip"
+    det = PickpointYOLO(weights)
+    seen = 0
+    for f in frames:
+        x = hp.prepare(f)[0]
+        res = det.predict([x, mirrored(x)], imgsz=hp.imgsz, conf=0.05, iou=hp.config.iou,
+                          verbose=False)  # fmt: skip
+        want = two_view_candidates(res[0], res[1], x.shape[1])
+        keep = want.conf >= 0.3
+        # the method's targets, before the shared 3D stage's distance filter and duplicates
+        got = hp.method.postprocess(hp.method.predict(hp.model, x, hp.imgsz))
+        np.testing.assert_allclose(got.confidence, want.conf[keep], atol=2e-3)
+        np.testing.assert_allclose(got.xyxy, want.xyxy[keep], atol=0.5)
+        assert got.class_id.tolist() == want.cls[keep].tolist()
+        seen += len(got.class_id)
+    assert seen >= 3
+    # option tta: none reads the frame once, as a second look stored without the mirror does
+    once = HarvestPerception(weights, config=PerceptionConfig(method_options={"tta": "none"}),
+                             backend=backend)  # fmt: skip
+    plain = HarvestPerception(_constant_look(tmp_path, [0.0] * 5, "points", 0.3, "p.pt"),
+                              backend=backend)  # fmt: skip
+    assert once.method.tta == "none" and plain.method.tta == "none"
+    a, b = once(frames[0]), plain(frames[0])
+    np.testing.assert_allclose(a.confidence, b.confidence, atol=1e-6)
+
+
 @pytest.mark.parametrize(
     ("options", "message"),
     [
         ({"min_score": 2}, "min_score: expected 0..1"),
+        ({"tta": "both"}, "tta: expected one of none, flip or null, got 'both'"),
         ({"second_look": "yes"}, "second_look: expected true or false"),
         ({"decision": "vote"}, "decision: expected one of points, classify, merge or null"),
         ({"classify": True}, "known: candidate_conf, decision"),

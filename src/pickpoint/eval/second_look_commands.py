@@ -29,14 +29,14 @@ def _cmd(args: argparse.Namespace) -> int:
         raise ConfigError(f"--candidate-conf must be in (0, 1), got {args.candidate_conf}")
     if args.recalibrate:
         recalibrate_second_look(args.detector, args.data, args.out, args.calib_split,
-                                args.imgsz, args.candidate_conf)  # fmt: skip
+                                args.imgsz, args.candidate_conf, tta=args.tta)  # fmt: skip
         return 0
     if args.train_split == args.calib_split:
         raise ConfigError("--train-split and --calib-split must differ (the operating point is "
                           "chosen on frames the second look did not learn)")  # fmt: skip
     fit_second_look(
         args.detector, args.data, args.out, args.train_split, args.calib_split, args.imgsz,
-        args.window, args.epochs, args.candidate_conf, args.seed,
+        args.window, args.epochs, args.candidate_conf, args.seed, tta=args.tta or "none",
     )  # fmt: skip
     return 0
 
@@ -65,6 +65,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--candidate-conf", type=float, default=0.05,
                    help="detector score gate of the candidates (0.05)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="training seed (0)")
+    p.add_argument("--tta", choices=("none", "flip"), default=None,
+                   help="how the detector reads each frame: the frame only (none, the default "
+                        "when training) or the frame and its mirror, fused (flip); stored with "
+                        "the second look; with --recalibrate the default keeps the stored "
+                        "one (docs/second-look.md, 'Flip views')")  # fmt: skip
     p.add_argument("--recalibrate", action="store_true",
                    help="keep --detector's trained second look; choose its decision and "
                         "threshold again on --calib-split (no training)")  # fmt: skip

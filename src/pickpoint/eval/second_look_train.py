@@ -109,14 +109,23 @@ def collect(
     channels: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     pickable_id: int = 0,
+    tta: str = "none",
 ) -> list[FrameCandidates]:
     """The labelled candidates of every image of ``split`` (step 1 of the module docstring);
-    ``pickable_id`` is the split's pickable class."""
+    ``pickable_id`` is the split's pickable class; ``tta="flip"``: the candidates of the
+    image and its mirror, fused (:mod:`pickpoint.models.flip_views`)."""
+    from pickpoint.models.flip_views import check_tta, mirrored, two_view_candidates
+
+    check_tta(tta, "second look")
     out = []
     for i in range(len(split.images)):
         img = split.read(i, channels)
-        pred = detector.predict(img, imgsz=imgsz, conf=candidate_conf, iou=iou, verbose=False)[0]
-        cand = candidates_from_results(pred)
+        views = [img, mirrored(img)] if tta == "flip" else img
+        preds = detector.predict(views, imgsz=imgsz, conf=candidate_conf, iou=iou, verbose=False)
+        if tta == "flip":
+            cand = two_view_candidates(preds[0], preds[1], img.shape[1])
+        else:
+            cand = candidates_from_results(preds[0])
         gt = split.ground_truth[i]
         label, offset = label_candidates(cand, gt, pickable_id=pickable_id)
         crops = crop_windows(img, cand.point, window + 2 * jitter, scale=False)

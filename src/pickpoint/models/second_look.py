@@ -41,6 +41,7 @@ __all__ = [
     "NUM_FEATURES",
     "OFFSET_SCALE_PX",
     "PICKABLE",
+    "TTA_MODES",
     "Candidates",
     "build_net",
     "candidate_features",
@@ -60,10 +61,16 @@ PICKABLE, NON_PICKABLE, NO_BUNCH = 0, 1, 2
 NUM_FEATURES = 7
 #: The network predicts offsets in units of this many pixels.
 OFFSET_SCALE_PX = 16.0
-#: Version of the stored state: 2 stores ``decision``; version 1 (a ``classify`` flag) is read.
-STATE_VERSION = 2
+#: Version of the stored state: 3 stores ``tta``; version 2 (``decision``, no ``tta``: read as
+#: ``"none"``) and version 1 (a ``classify`` flag) are read. An older pickpoint refuses a
+#: version-3 state instead of running it without the mirror view it was calibrated with.
+STATE_VERSION = 3
 #: How :func:`decide` turns candidates into targets (docs/second-look.md).
 DECISIONS = ("points", "classify", "merge")
+#: How the detector reads a frame for the second look: ``"none"`` (the frame only) or
+#: ``"flip"`` (the frame and its mirror, fused: :mod:`pickpoint.models.flip_views`). Stored
+#: with the second look (absent: ``"none"``), as it was calibrated with it.
+TTA_MODES = ("none", "flip")
 
 
 @dataclass
@@ -181,11 +188,12 @@ def read_state(ckpt: Any, source: str = "checkpoint") -> dict[str, Any] | None:
         return None
     state = ckpt[CHECKPOINT_KEY]
     version = state.get("version") if isinstance(state, dict) else None
-    if version not in (1, STATE_VERSION):
+    if version not in (1, 2, STATE_VERSION):
         raise CheckpointError(f"{source}: {CHECKPOINT_KEY} version {version!r}; this pickpoint "
-                              f"reads versions 1 and {STATE_VERSION}")  # fmt: skip
+                              f"reads versions 1 to {STATE_VERSION}")  # fmt: skip
     how = "classify" if version == 1 else "decision"
     need = {"version", "window", "channels", "state_dict", "min_score", how}
+    need |= {"tta"} if version >= 3 else set()
     if not need <= set(state):
         raise CheckpointError(f"{source}: {CHECKPOINT_KEY} version {version} must hold "
                               f"{sorted(need)}, has {sorted(state)}")  # fmt: skip
@@ -195,6 +203,10 @@ def read_state(ckpt: Any, source: str = "checkpoint") -> dict[str, Any] | None:
     if state["decision"] not in DECISIONS:
         raise CheckpointError(f"{source}: {CHECKPOINT_KEY} decision {state['decision']!r}; "
                               f"expected one of {list(DECISIONS)}")  # fmt: skip
+    state.setdefault("tta", "none")
+    if state["tta"] not in TTA_MODES:
+        raise CheckpointError(f"{source}: {CHECKPOINT_KEY} tta {state['tta']!r}; expected one "
+                              f"of {list(TTA_MODES)}")  # fmt: skip
     return state
 
 

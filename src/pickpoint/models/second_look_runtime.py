@@ -29,11 +29,19 @@ __all__ = ["SecondLook", "attach_second_look", "make_state"]
 
 
 def make_state(
-    net: Any, channels: int, window: int, min_score: float, decision: str, trained_on: str = ""
+    net: Any,
+    channels: int,
+    window: int,
+    min_score: float,
+    decision: str,
+    trained_on: str = "",
+    tta: str = "none",
 ) -> dict[str, Any]:
     """The dict stored in a checkpoint under ``CHECKPOINT_KEY``: plain tensors and numbers
-    (loadable with ``torch.load(weights_only=True)``)."""
+    (loadable with ``torch.load(weights_only=True)``); ``tta`` as in
+    :data:`~pickpoint.models.second_look.TTA_MODES`."""
     return {
+        "tta": str(tta),
         "version": STATE_VERSION,
         "window": int(window),
         "channels": int(channels),
@@ -62,6 +70,8 @@ class SecondLook:
         self.channels = int(state["channels"])
         self.min_score = float(state["min_score"])
         self.decision = str(state["decision"])
+        #: how the detector read the frames it was calibrated on (``"none"`` or ``"flip"``)
+        self.tta = str(state.get("tta", "none"))
         self.trained_on = str(state.get("trained_on", ""))
         self.backend = backend
         net = build_net(self.channels, self.window)

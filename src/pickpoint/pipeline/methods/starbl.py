@@ -46,6 +46,10 @@ class StarBLOptions:
             ``"classify"`` (the second look's class and score) or ``"merge"`` (one target per
             bunch: summed class scores, the second look's class); ``None`` = as stored with it
             (:func:`pickpoint.models.second_look.decide`).
+        tta: how the detector reads a frame for the second look: ``"none"`` (the frame) or
+            ``"flip"`` (the frame and its mirror in one batch, fused per bunch:
+            :mod:`pickpoint.models.flip_views`); ``None`` = as stored with it (the way its
+            threshold was chosen).
     """
 
     second_look: bool = True
@@ -54,13 +58,17 @@ class StarBLOptions:
     nms_iou: float = 0.6
     refine_point: bool = True
     decision: str | None = None
+    tta: str | None = None
 
     def __post_init__(self) -> None:
-        from pickpoint.models.second_look import DECISIONS
+        from pickpoint.models.second_look import DECISIONS, TTA_MODES
 
         if self.decision is not None and self.decision not in DECISIONS:
             raise ConfigError(f"starbl method option decision: expected one of "
                               f"{', '.join(DECISIONS)} or null, got {self.decision!r}")  # fmt: skip
+        if self.tta is not None and self.tta not in TTA_MODES:
+            raise ConfigError(f"starbl method option tta: expected one of "
+                              f"{', '.join(TTA_MODES)} or null, got {self.tta!r}")  # fmt: skip
         for name in ("second_look", "refine_point"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"starbl method option {name}: expected true or false, got "
@@ -80,6 +88,7 @@ class _Looked:
 
     results: Any
     image: np.ndarray
+    mirror_results: Any = None
 
 
 @register_method
@@ -159,15 +168,32 @@ class StarBL(Method):
         conf = cfg.conf if self.second_look is None else self.options.candidate_conf
         return {"conf": conf, "iou": cfg.iou, "device": cfg.device, "verbose": False}
 
+    @property
+    def tta(self) -> str:
+        """How the detector reads a frame: ``"flip"`` (the frame and its mirror, fused) or
+        ``"none"``; option ``tta``, else as stored with the second look; ``"none"`` without
+        one (the detector alone reads the frame once)."""
+        if self.second_look is None:
+            return "none"
+        return self.second_look.tta if self.options.tta is None else self.options.tta
+
     def predict(self, model: Any, x: np.ndarray, imgsz: int) -> Any:
-        res = model.predict(x, imgsz=imgsz, **self._detector_kwargs())[0]
-        return res if self.second_look is None else _Looked(res, x)
+        return self.predict_batch(model, [x], imgsz)[0]
 
     def predict_batch(self, model: Any, xs: list[np.ndarray], imgsz: int) -> list[Any]:
-        res = list(model.predict(xs, imgsz=imgsz, **self._detector_kwargs()))
+        """One network call for the frames (with ``tta`` ``"flip"``: the frames and their
+        mirrors, 2N inputs)."""
+        from pickpoint.models.flip_views import mirrored
+
+        flip = self.tta == "flip"
+        views = [*xs, *(mirrored(x) for x in xs)] if flip else xs
+        res = list(model.predict(views if len(views) > 1 else views[0], imgsz=imgsz,
+                                 **self._detector_kwargs()))  # fmt: skip
         if self.second_look is None:
             return res
-        return [_Looked(r, x) for r, x in zip(res, xs, strict=True)]
+        n = len(xs)
+        mirrors = res[n:] if flip else [None] * n
+        return [_Looked(r, x, m) for r, x, m in zip(res[:n], xs, mirrors, strict=True)]
 
     def postprocess(self, pred: Any) -> MethodOutput:
         if isinstance(pred, _Looked):
@@ -195,7 +221,12 @@ class StarBL(Method):
         from pickpoint.models.second_look import candidates_from_results, decide
 
         look, o = self.second_look, self.options
-        cand = candidates_from_results(pred.results)
+        if pred.mirror_results is None:
+            cand = candidates_from_results(pred.results)
+        else:
+            from pickpoint.models.flip_views import two_view_candidates
+
+            cand = two_view_candidates(pred.results, pred.mirror_results, pred.image.shape[1])
         if len(cand) == 0:
             return MethodOutput.empty(1)
         pick_id, other = self._look_ids
