@@ -77,7 +77,12 @@ class SplitData:
 
 def load_split(data_yaml: str | Path, split: str = "test") -> SplitData:
     """Images and YOLO labels of ``split`` (``train``/``val``/``test``): pose labels when the
-    data.yaml has ``kpt_shape``, detection labels (boxes only) when it has none."""
+    data.yaml has ``kpt_shape``, detection labels (boxes only) when it has none.
+
+    The split is one image folder or, as Ultralytics allows, a list of folders (relative to
+    the data set's root); the images of all of them are read in the order of their file names
+    (a folder of links to the same files reads the same). Two images of one name are refused.
+    """
     from ultralytics.data.utils import img2label_paths
 
     from pickpoint.data.formats.yolo_pose import DETECTION, read_labels
@@ -85,9 +90,21 @@ def load_split(data_yaml: str | Path, split: str = "test") -> SplitData:
     data, root = resolve_data_yaml(data_yaml)
     if split not in data:
         raise FileFormatError(f"{data_yaml}: no {split!r} split")
-    img_dir = root / data[split]
-    if not img_dir.is_dir():
-        raise FileFormatError(f"{img_dir}: image folder of split {split!r} not found")
+    folders = data[split] if isinstance(data[split], list) else [data[split]]
+    if not folders or not all(isinstance(f, str) and f for f in folders):
+        raise FileFormatError(f"{data_yaml}: split {split!r} must be a folder or a list of "
+                              f"folders, got {data[split]!r}")  # fmt: skip
+    images = []
+    for folder in folders:
+        img_dir = root / folder
+        if not img_dir.is_dir():
+            raise FileFormatError(f"{img_dir}: image folder of split {split!r} not found")
+        images += [p for p in img_dir.iterdir() if p.suffix.lower() in _IMG]
+    images.sort(key=lambda p: (p.name, str(p)))
+    same = next((a for a, b in zip(images, images[1:], strict=False) if a.name == b.name), None)
+    if same is not None:
+        raise FileFormatError(f"{data_yaml}: split {split!r} has two images named {same.name} "
+                              "(in two of its folders)")  # fmt: skip
     names = data.get("names", {})
     names = (
         dict(enumerate(names)) if isinstance(names, list) else {int(k): v for k, v in names.items()}
@@ -95,7 +112,6 @@ def load_split(data_yaml: str | Path, split: str = "test") -> SplitData:
     # a detection dataset (no kpt_shape) has boxes only: zero keypoints per object
     detection = "kpt_shape" not in data
     kpt_shape = (0, 3) if detection else tuple(data["kpt_shape"])
-    images = sorted(p for p in img_dir.iterdir() if p.suffix.lower() in _IMG)
     gts = []
     for p, label in zip(images, map(Path, img2label_paths([str(p) for p in images])), strict=True):
         w, h = image_size(p)  # from the header, no decoding
