@@ -39,7 +39,7 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check src tests benchmarks
 
 # Retrain the shipped default model exactly as docs/model-card.md records (2-core CPU: about
-# 75 min for stages 1-2, 30 for stage 3, 55 for stage 4 at 320 px, 4 for the second look).
+# 75 min for stages 1-2, 30 for stage 3, 55 for stage 4 at 320 px, 13 for the second look).
 DS := datasets/synth-s0
 SL_DS := datasets/synth-s12
 HR_DS := datasets/synth-s20
@@ -67,12 +67,21 @@ default-model: $(STAMP)
 	    --set weight_decay=0.0005 --set cache=ram --set exist_ok=True
 	$(BIN)/pickpoint synth --out $(SL_DS) --n 1500 --seed 12 --size 640x480 --split 8:1:1 \
 	    --overwrite --quiet
+	$(BIN)/pickpoint synth --out datasets/synth-s13 --n 2000 --seed 13 --size 640x480 \
+	    --split 8:1:1 --overwrite --quiet
+	$(BIN)/pickpoint synth --out datasets/synth-s14 --n 600 --seed 14 --size 640x480 \
+	    --split 1:0:0 --overwrite --quiet
+	printf '%s\n' 'train: [synth-s12/images/train, synth-s13/images/train, synth-s13/images/val, synth-s13/images/test]' \
+	    'val: [synth-s12/images/val, synth-s14/images/train]' 'channels: 4' 'kpt_shape: [1, 3]' \
+	    'flip_idx: [0]' 'names: {0: pickable, 1: non-pickable}' 'encoding: bgrd' 'task: pose' \
+	    > datasets/second-look.yaml
 	mkdir -p src/pickpoint/weights
 	$(BIN)/pickpoint second-look --detector runs/train/default-s20-320/weights/best.pt \
-	    --data $(SL_DS)/data.yaml --window 64 --epochs 20 \
+	    --data datasets/second-look.yaml --window 64 --epochs 20 --tta flip \
 	    --out src/pickpoint/weights/starbl-yolo-synth.pt
 	mv src/pickpoint/weights/starbl-yolo-synth.second-look.json \
-	    docs/results/starbl-320-s20/second-look.json
+	    docs/results/starbl-flip-views/second-look.json
+	$(BIN)/python scripts/write_starbl_reference.py
 	$(BIN)/python scripts/model_card.py src/pickpoint/weights/starbl-yolo-synth.pt \
 	    --train-run runs/train/default-s20-320
 

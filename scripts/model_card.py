@@ -159,6 +159,11 @@ Last epoch of the last detector stage (Ultralytics' own validation on that stage
         op_text = (
             f"detector candidates at score >= 0.05, then the second look (docs/second-look.md), "
             f"which {what}, threshold {look.min_score:g} chosen with it"
+            + (
+                "; the detector reads each frame and its mirror, fused"
+                if look.tta == "flip"
+                else ""
+            )  # fmt: skip
         )
         a = m["detector_alone"]
         alone_text = f"""
@@ -171,7 +176,9 @@ median {a["median_px"]:.2f} px / {a["median_mm"]:.2f} mm, PCK@10 {a["pck10"]:.3f
 A {look.window}x{look.window} px crop of the full-resolution input around each candidate's point,
 read by a 0.28 M-parameter network stored in the checkpoint (docs/second-look.md). Trained on
 {look.trained_on}; operating point: decision `{look.decision}`,
-threshold {look.min_score:g} (chosen on that set's val split, never on seed {args.heldout_seed}).
+threshold {look.min_score:g}, frames read `{look.tta}` (`flip`: each frame and its mirror,
+docs/second-look.md "Flip views"), chosen on the data set's val split, never on seed
+{args.heldout_seed}.
 """
     card = f"""# Model card: `starbl-yolo-synth` (the shipped default)
 
@@ -189,9 +196,10 @@ demonstration model: it has never seen a real greenhouse. Train on your own data
   labelled bunches), for the first three detector stages (256 px).
 - Stage 4 (320 px): `pickpoint synth --out datasets/synth-s20 --n 2000 --seed 20 --size 640x480
   --split 8:1:1` (1600 train / 200 val / 200 test frames).
-- Second look (docs/second-look.md): its own set, `pickpoint synth --out datasets/synth-s12
-  --n 1500 --seed 12 --size 640x480 --split 8:1:1`; trained on the 1200 train frames, its
-  threshold chosen on the 150 val frames.
+- Second look (docs/second-look.md): its own sets, generator seeds 12 (1500 frames, split
+  8:1:1), 13 (2000) and 14 (600); trained on seed 12's 1200 train frames and all of seed 13
+  (3200), its decision and threshold chosen on seed 12's 150 val frames and all of seed 14
+  (750; `datasets/second-look.yaml`, written by `make default-model`).
 - Held-out evaluation: generator seed {args.heldout_seed}, {args.frames} frames, generated on the
   fly by this script (never written to the training folders).
 

@@ -1,15 +1,20 @@
 """Why a StarBL-YOLO checkpoint with a second look misses pickable bunches, and what its false
 pickable targets are, on a labelled pose split (docs/second-look.md; docs/model-card-notes.md).
 
-Each labelled pickable bunch that no pickable target matches (IoU >= 0.5) gets one cause:
+Targets are matched to the labels one-to-one, as the calibration and the model card score them
+(:func:`pickpoint.eval.matching.match_instances`: same class, IoU >= 0.5, Hungarian). Each
+labelled pickable bunch left unmatched gets one cause:
 
 - ``no candidate``: no detector candidate (score >= ``candidate_conf``) overlaps it at 0.5;
+- ``its target went to a neighbour``: a pickable target overlaps it at 0.5, but the one-to-one
+  matching gave that target to another labelled bunch (two bunches, one box);
 - ``grouped away``: candidates overlap it, but the bunch groups of the decision (``merge``) or
   the NMS (``classify``) kept only targets that overlap it less;
 - ``score under threshold``: the target that overlaps it most scores under ``min_score``;
 - ``called non-pickable``: that target passes the threshold with the other class.
 
-Each false pickable target is a ``non-pickable bunch`` (it overlaps one at 0.5) or
+Each unmatched (false) pickable target is a ``non-pickable bunch`` (it overlaps one at 0.5), a
+``second target of a bunch`` (it overlaps a pickable bunch another target matched) or
 ``background or a poor box``. Method level: the pipeline's 3D stage (working distance,
 duplicates) is not applied. Writes a JSON report and prints it.
 
@@ -32,6 +37,8 @@ def causes(weights: str, data_yaml: str, split_name: str) -> dict:
     from pickpoint.boxes import box_iou
     from pickpoint.errors import ConfigError
     from pickpoint.eval.dataset import load_split
+    from pickpoint.eval.instances import Instances
+    from pickpoint.eval.matching import match_instances
     from pickpoint.eval.second_look_fit import _load_detector
     from pickpoint.eval.second_look_train import class_ids, collect, outputs_of
     from pickpoint.models.checkpoints import trained_imgsz
@@ -58,26 +65,35 @@ def causes(weights: str, data_yaml: str, split_name: str) -> dict:
                                      non_pickable_id=other)  # fmt: skip
         boxes = cand.xyxy[keep].astype(np.float64)
         kept = (score >= th) & (cls == pick)
+        targets = Instances(boxes[kept], cls[kept], score[kept].astype(np.float64), None, None)
+        m = match_instances(targets, gt)
+        found = set(m.gt.tolist())
         gt_pick = np.flatnonzero(gt.classes == pick)
         n_gt += len(gt_pick)
         for j in gt_pick:
+            if j in found:
+                continue
             g = gt.boxes[j : j + 1]
             iou = box_iou(boxes, g)[:, 0] if len(boxes) else np.zeros(0)
-            if (iou[kept] >= 0.5).any():
-                continue
             if not len(cand) or box_iou(cand.xyxy.astype(np.float64), g).max() < 0.5:
                 missed["no candidate"] += 1
+            elif (iou[kept] >= 0.5).any():
+                missed["its target went to a neighbour"] += 1
             elif not (iou >= 0.5).any():
                 missed["grouped away"] += 1
             elif score[int(np.argmax(iou))] < th:
                 missed["score under threshold"] += 1
             else:
                 missed["called non-pickable"] += 1
-        for b in boxes[kept]:
+        matched = set(m.pred.tolist())
+        for i, b in enumerate(targets.boxes):
+            if i in matched:
+                continue
             over = box_iou(b[None], gt.boxes)[0] if len(gt.boxes) else np.zeros(0)
             if len(over) and over.max() >= 0.5:
-                if gt.classes[int(np.argmax(over))] != pick:
-                    false["non-pickable bunch"] += 1
+                j = int(np.argmax(over))
+                kind = "non-pickable bunch" if gt.classes[j] != pick else "second target of a bunch"
+                false[kind] += 1
             else:
                 false["background or a poor box"] += 1
     return {
