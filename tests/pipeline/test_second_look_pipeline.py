@@ -114,9 +114,12 @@ def test_second_look_off_is_the_detector_alone(tmp_path, frames):
     np.testing.assert_allclose(a.pick_xy, b.pick_xy, atol=1e-6)
 
 
-def test_a_batch_gives_the_frame_by_frame_results(tmp_path, frames):
-    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 0.5, 0.0], decision="points")
-    hp = HarvestPerception(weights, backend="torch")
+@pytest.mark.parametrize(("tta", "backend"), [("none", "torch"), ("flip", "onnx")])
+def test_a_batch_gives_the_frame_by_frame_results(tmp_path, frames, tta, backend):
+    # with the mirror view a batch of N frames is one network call on 2N inputs
+    weights = _constant_look(tmp_path, [0.0, 0.0, 0.0, 0.5, 0.0], decision="points", tta=tta)
+    hp = HarvestPerception(weights, backend=backend)
+    assert hp.method.tta == tta
     assert hp.method.batches  # one network call, then the second look per frame
     batch = hp.perceive_batch(frames)
     for f, r in zip(frames, batch, strict=True):
