@@ -206,11 +206,15 @@ class Method(ABC):
         options = options_from_mapping(cls, given, self.name)
         if not carried:
             return options
+        return self._merged(cls, carried, given, getattr(self, "_carried_from", ""))
+
+    def _merged(self, cls: type, carried: dict, given: dict, model_name: str) -> Any:
+        """``cls`` from a model's carried ``method_options`` under the config's ``given`` ones
+        (the config's values win); refused with the model's name in the message."""
         try:
             return options_from_mapping(cls, {**carried, **given}, self.name)
         except ConfigError as exc:
-            whose = getattr(self, "_carried_from", "")
-            raise ConfigError(f"{whose}: method_options of the model: {exc}") from None
+            raise ConfigError(f"{model_name}: method_options of the model: {exc}") from None
 
     def reconfigure(self, config: PerceptionConfig) -> None:
         """Run with ``config`` from now on: set :attr:`config` and read ``self.options`` again
@@ -283,11 +287,8 @@ class Method(ABC):
             return None
         if options_cls is self.options_cls:  # kept for :meth:`reconfigure`
             self._carried, self._carried_from = dict(carried), model_name
-        given = getattr(self.config, "method_options", None) or {}
-        try:
-            return options_from_mapping(options_cls, {**carried, **given}, self.name)
-        except ConfigError as exc:
-            raise ConfigError(f"{model_name}: method_options of the model: {exc}") from None
+        given = dict(getattr(self.config, "method_options", None) or {})
+        return self._merged(options_cls, dict(carried), given, model_name)
 
     def predict(self, model: Any, x: np.ndarray, imgsz: int) -> Any:
         """Run the network on the encoded input (one Ultralytics ``Results``). Methods that run
