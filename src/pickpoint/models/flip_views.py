@@ -9,9 +9,10 @@ dataloader flips left-right too (``fliplr``), so the network has seen both.
 
 Ultralytics' own test-time augmentation (``augment=True``) is not used: it maps back only the
 boxes of a mirrored view, not pose keypoints, and it merges the views by NMS, which keeps the
-higher of two scores. Averaging the two readings of a bunch (as weighted box fusion does,
-Solovyev et al. 2021, with two views of equal weight) is what lifts pickable F1 on the
-calibration split; keeping the higher score does less (docs/results/starbl-flip-views/).
+higher of two scores. The two readings of a bunch are averaged instead, as weighted box fusion
+does (Solovyev et al. 2021, two views of equal weight), which also halves the score of a
+candidate only one view found; keeping the higher score did as well in a quick check on the
+calibration frames (docs/second-look.md, "Flip views"; results in docs/results/starbl-flip-views/).
 """
 
 from __future__ import annotations
