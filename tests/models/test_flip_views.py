@@ -17,10 +17,8 @@ from pickpoint.models.second_look import Candidates
 
 
 def _cand(boxes, cls, conf, points, pconf=None):
-    n = len(boxes)
-    return Candidates(np.array(boxes, np.float32).reshape(n, 4), cls, conf,
-                      np.array(points, np.float32).reshape(n, 2),
-                      np.ones(n) if pconf is None else pconf)  # fmt: skip
+    # Candidates casts and reshapes its fields itself
+    return Candidates(boxes, cls, conf, points, np.ones(len(cls)) if pconf is None else pconf)
 
 
 def test_mirror_maps_boxes_and_points_across_the_width_and_back():
